@@ -1,0 +1,38 @@
+# AnyAct. A new user needs two commands: `make demo` and `make test`.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+SHARED ?= ../shared
+DATA := data
+
+.PHONY: demo test data bench clean-data
+
+# Runtime-only environment (numpy + onnxruntime + opencv).
+$(VENV)/.runtime: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e .
+	touch $@
+
+# Full environment: torch (CPU build, pinned) first so nothing pulls a CUDA build, then extras.
+$(VENV)/.full: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[train,test]'
+	touch $@ $(VENV)/.runtime
+
+demo: $(VENV)/.runtime
+	$(PY) -m anyact_runtime.cli demo --shared $(SHARED) -o demo_out
+
+$(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py runtime/anyact_runtime/features.py
+	$(PY) -m anyact_training.data --shared $(SHARED) --out $(DATA)
+
+data: $(DATA)/processed/manifest.json
+
+test: $(VENV)/.full data
+	$(PY) -m pytest -q
+
+clean-data:
+	rm -rf $(DATA)

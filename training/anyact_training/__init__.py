@@ -1,0 +1,1 @@
+"""AnyAct training (needs the `[train]` extra: torch)."""
