@@ -26,7 +26,7 @@ $(VENV)/.full: pyproject.toml
 demo: $(VENV)/.runtime
 	$(PY) -m anyact_runtime.cli demo --shared $(SHARED) -o demo_out
 
-$(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py runtime/anyact_runtime/features.py
+$(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py training/anyact_training/captions.py runtime/anyact_runtime/features.py runtime/anyact_runtime/motion.py runtime/anyact_runtime/bvh.py
 	$(PY) -m anyact_training.data --shared $(SHARED) --out $(DATA)
 
 data: $(DATA)/processed/manifest.json

@@ -102,7 +102,10 @@ class Motion:
         hips = sk.JOINT_INDEX["Hips"]
         rot[:, hips] = wr[:, order[hips]]
         root = wp[:, order[hips]] / CM - sk.OFFSETS[hips]
-        return cls(rot, root, 1.0 / data.frame_time)
+        fps = 1.0 / data.frame_time
+        if abs(fps - round(fps)) < 1e-3:  # "Frame Time: 0.0333333" means 30 fps
+            fps = float(round(fps))
+        return cls(rot, root, fps)
 
     @classmethod
     def load_bvh(cls, path: str | Path) -> "Motion":

@@ -1,0 +1,92 @@
+"""The `anyact` command line.
+
+Exit codes: 0 success; 2 bad input (the message names what is wrong); 1 unexpected failure.
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import tarfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import AnyActError
+
+DEMO_ARCHIVE = "data/mocap/bandai-namco/bandai-namco-research-motiondataset-1.tar.xz"
+DEMO_TAKE = "dataset-1_walk_normal_001.bvh"
+
+
+def cmd_metrics(args) -> dict:
+    from .cue import Cue, normalized
+    from .features import FPS
+    from .metrics import compute_metrics
+    from .motion import Motion
+
+    motion = Motion.load_bvh(args.motion).resample(FPS)
+    cue_joints = cue_mask = None
+    if args.cue:
+        cue_joints, cue_mask = normalized(Cue.load(args.cue))
+        if len(cue_joints) != motion.num_frames:
+            raise AnyActError(f"{args.cue}: the cue has {len(cue_joints)} frames at {FPS:g} fps but "
+                              f"{args.motion} has {motion.num_frames}: JD needs the motion generated for this cue")
+    return compute_metrics(motion.joints(), FPS, cue_joints, cue_mask)
+
+
+def cmd_demo(args) -> dict:
+    """Until the generator ships: the BVH round trip on one take read from ../shared."""
+    from .bvh import parse_bvh
+    from .features import FPS, features_to_motion, motion_start, motion_to_features
+    from .motion import Motion
+
+    archive = Path(args.shared) / DEMO_ARCHIVE
+    if not archive.exists():
+        raise AnyActError(f"{archive} not found: the demo reads one mocap take from ../shared (pass --shared)")
+    with tarfile.open(archive, "r:xz") as tf:
+        member = next((m for m in tf.getmembers() if m.name.endswith("/" + DEMO_TAKE)), None)
+        if member is None:
+            raise AnyActError(f"{archive} has no take {DEMO_TAKE}")
+        text = io.TextIOWrapper(tf.extractfile(member), encoding="utf-8").read()
+    src = Motion.from_bvh_data(parse_bvh(text, DEMO_TAKE), DEMO_TAKE).resample(FPS)
+    feats = motion_to_features(src).astype(np.float32)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    back = features_to_motion(feats, FPS, start=motion_start(src))
+    path = out / "roundtrip.bvh"
+    back.save_bvh(path)
+    again = Motion.load_bvh(path)
+    err = float(np.abs(again.joints() - src.joints()).max())
+    return {"take": DEMO_TAKE, "frames": src.num_frames, "fps": FPS, "feature_dim": int(feats.shape[1]),
+            "max_joint_error_mm": round(err * 1000, 6), "written": str(path)}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="anyact", description="AnyAct: any character's video -> a 3D human performance (BVH).",
+                                 epilog="example:  anyact metrics out.bvh --cue cue.npz")
+    sub = ap.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("metrics", help="print motion metrics (and JD-Min against a cue) as one JSON object")
+    m.add_argument("motion", help="a BVH file on the canonical skeleton")
+    m.add_argument("--cue", help="a cue .npz (joints, mask, fps, size)")
+    m.set_defaults(func=cmd_metrics)
+    d = sub.add_parser("demo", help="run the demo job (now: the BVH round trip on a shipped-data take)")
+    d.add_argument("--shared", default="../shared")
+    d.add_argument("-o", "--output", default="demo_out")
+    d.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        result = args.func(args)
+    except AnyActError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

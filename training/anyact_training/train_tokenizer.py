@@ -1,0 +1,89 @@
+"""Train the RVQ-VAE motion tokenizer.
+
+    python -m anyact_training.train_tokenizer --data data/processed --out runs/tokenizer [--steps N]
+
+Resumes from runs/tokenizer/last.pt if present. Eval on the val split every 500 steps:
+root-aligned MPJPE (mm) of the forward-kinematics joints of decoded features (what the BVH
+gets), global MPJPE, and foot-contact accuracy.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from anyact_runtime.features import SL_CONTACT, features_to_motion
+
+from .common import FeatureSet, train_loop
+from .tokenizer import RVQVAE, TokenizerConfig
+
+HIPS = 1
+
+
+def evaluate_tokenizer(model: RVQVAE, val: FeatureSet, max_takes: int | None = None) -> dict:
+    """Reconstruction metrics on whole val takes (cropped to a multiple of 4 frames)."""
+    errs, gerrs, acc = [], [], []
+    n = len(val) if max_takes is None else min(max_takes, len(val))
+    for i in range(n):
+        x = val.take(i)
+        x = x[: len(x) // 4 * 4]
+        if len(x) < 4:
+            continue
+        idx = model.encode(torch.from_numpy(x)[None])
+        rec = model.decode(idx)[0].numpy()
+        gt = x * val.std + val.mean
+        pr = rec * val.std + val.mean
+        jg = features_to_motion(gt).joints()
+        jp = features_to_motion(pr).joints()
+        errs.append(np.linalg.norm((jp - jp[:, HIPS:HIPS + 1]) - (jg - jg[:, HIPS:HIPS + 1]), axis=-1).mean())
+        gerrs.append(np.linalg.norm(jp - jg, axis=-1).mean())
+        acc.append(((pr[:, SL_CONTACT] > 0.5) == (gt[:, SL_CONTACT] > 0.5)).mean())
+    return {"mpjpe_mm": 1000 * float(np.mean(errs)), "global_mpjpe_mm": 1000 * float(np.mean(gerrs)),
+            "contact_acc": float(np.mean(acc)), "takes": len(errs), "score": 1000 * float(np.mean(errs))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=Path("data/processed"))
+    ap.add_argument("--out", type=Path, default=Path("runs/tokenizer"))
+    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--window", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=2e-4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--eval-takes", type=int, default=None, help="limit val takes per eval (default: all)")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    cfg = TokenizerConfig()
+    model = RVQVAE(cfg)
+    train, val = FeatureSet(args.data, "train"), FeatureSet(args.data, "val")
+    print(f"tokenizer: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters; "
+          f"train windows from {int((train.lengths >= args.window).sum())}/{len(train)} takes "
+          f"(shorter than {args.window} frames: {int((train.lengths < args.window).sum())})", flush=True)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, betas=(0.9, 0.99), weight_decay=0.0)
+
+    def step_fn(step: int) -> dict:
+        rng = np.random.default_rng(args.seed * 1_000_003 + step)
+        x = torch.from_numpy(train.windows(rng, args.batch, args.window))
+        rec, _, commit = model(x)
+        l_rec = F.smooth_l1_loss(rec, x)
+        l_vel = F.smooth_l1_loss(rec[:, 1:, 4:190] - rec[:, :-1, 4:190], x[:, 1:, 4:190] - x[:, :-1, 4:190])
+        loss = l_rec + 0.5 * l_vel + cfg.commit_beta * commit
+        return {"loss": loss, "rec": l_rec.detach(), "vel": l_vel.detach(), "commit": commit.detach()}
+
+    config = {"tokenizer": cfg.to_dict(), "args": {k: str(v) for k, v in vars(args).items()}}
+    final = train_loop(out=args.out, model=model, opt=opt, steps=args.steps, lr=args.lr, warmup=300,
+                       step_fn=step_fn, eval_fn=lambda: evaluate_tokenizer(model, val, args.eval_takes),
+                       config=config)
+    print(json.dumps(final))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
