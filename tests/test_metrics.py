@@ -22,10 +22,12 @@ RUNTIME = Path(__file__).resolve().parents[1] / "runtime"
 # ------------------------------------------------------------------------------------------
 
 def still_pose(seed: int = 0, foot_y: float = 0.0) -> np.ndarray:
-    """A (22, 3) constant pose: body joints random above the ground, the 4 foot joints at foot_y."""
+    """A (22, 3) constant pose: body joints random above the ground, toes at foot_y, ankles 7.5 cm higher."""
     rng = np.random.default_rng(seed)
     pose = rng.uniform([-0.4, 0.3, -0.3], [0.4, 1.7, 0.3], size=(NUM_JOINTS, 3))
-    pose[list(FOOT_JOINTS), 1] = foot_y
+    pose[[JOINT_INDEX["Toes_L"], JOINT_INDEX["Toes_R"]], 1] = foot_y
+    pose[[JOINT_INDEX["Foot_L"], JOINT_INDEX["Foot_R"]], 1] = foot_y + 0.075
+    assert sorted(FOOT_JOINTS) == sorted(JOINT_INDEX[n] for n in ("Foot_L", "Toes_L", "Foot_R", "Toes_R"))
     return pose
 
 
@@ -158,6 +160,32 @@ def test_one_foot_skating_counts_and_fsd_averages_feet():
     assert M.foot_sliding_distance(motion, FPS) == pytest.approx(0.5, rel=1e-9)
 
 
+def test_contact_uses_toe_height_in_both_frames():
+    # a toe that is low only every other frame is never in contact over a frame pair
+    motion = dragged(1.0)
+    toes = [JOINT_INDEX["Toes_L"], JOINT_INDEX["Toes_R"]]
+    motion[1::2, toes, 1] = 0.2
+    assert M.foot_skating_ratio(motion, FPS, smooth=1) == 0.0
+    assert M.foot_sliding_distance(motion, FPS, smooth=1) == 0.0
+    # the ankle's height does not define contact: toes up, ankles down -> no contact
+    flipped = dragged(1.0)
+    ankles = [JOINT_INDEX["Foot_L"], JOINT_INDEX["Foot_R"]]
+    flipped[:, toes, 1], flipped[:, ankles, 1] = 0.12, 0.01
+    assert M.foot_skating_ratio(flipped, FPS) == 0.0
+    # ... while the toes alone (ankles high) do
+    assert M.foot_skating_ratio(dragged(1.0), FPS) == 1.0
+
+
+def test_foot_speed_is_that_of_the_ankle_toe_midpoint():
+    # ankles fixed, toes sliding at 1.2 m/s: the foot centre moves at 0.6 m/s
+    motion = np.repeat(still_pose(foot_y=0.02)[None], 40, axis=0)
+    toes = [JOINT_INDEX["Toes_L"], JOINT_INDEX["Toes_R"]]
+    motion[:, toes, 2] += (1.2 * np.arange(40) / FPS)[:, None]
+    assert M.foot_skating_ratio(motion, FPS) == 1.0
+    assert M.foot_skating_ratio(motion, FPS, speed_thresh=0.7) == 0.0
+    assert M.foot_sliding_distance(motion, FPS) == pytest.approx(0.6, rel=1e-9)
+
+
 def test_fsr_is_share_of_frame_pairs():
     # feet planted for the first half, then moving at 1 m/s: about half the pairs skate
     frames = 81
@@ -178,6 +206,10 @@ def test_foot_floating():
     one_down = hover.copy()
     one_down[:, JOINT_INDEX["Toes_L"], 1] = 0.04
     assert M.foot_floating(one_down, FPS) == 0.0
+    # within the tolerance band (0.05 .. 0.10 m) still counts as grounded; above it floats
+    assert M.foot_floating(np.repeat(still_pose(foot_y=0.08)[None], 20, axis=0), FPS) == 0.0
+    assert M.foot_floating(np.repeat(still_pose(foot_y=0.11)[None], 20, axis=0), FPS) == 1.0
+    assert M.foot_floating(np.repeat(still_pose(foot_y=0.08)[None], 20, axis=0), FPS, tolerance=0.0) == 1.0
     # half the frames hovering
     half = ground.copy()
     half[:10] = hover[:10]
@@ -252,11 +284,15 @@ def test_jd_ignores_masked_joints_and_accepts_raw_pixel_cues():
     pixels = M._ortho_project(sparse, yaw, pitch) * 400.0 + [320.0, 240.0]  # raw pixel-like cue
     mask = np.ones(pixels.shape[:2], dtype=bool)
     assert M.jd(sparse, pixels, mask, yaw, pitch) < 1e-5
-    # garbage at masked joints (even NaN) does not matter... except through the cue's scale
+    # garbage at masked joints (even NaN) does not matter: both sides are scaled over the
+    # cue's valid joints, so a perfect match stays 0 — also with a whole part missing
     corrupted = pixels.copy()
     corrupted[::4, 3] = np.nan
     mask[::4, 3] = False
-    assert M.jd(sparse, corrupted, mask, yaw, pitch) < 0.05
+    assert M.jd(sparse, corrupted, mask, yaw, pitch) < 1e-5
+    mask[:, 4:6] = False  # the right arm never seen
+    assert M.jd(sparse, corrupted, mask, yaw, pitch) < 1e-5
+    assert M.jd_min(motion, corrupted, mask)[0] < 1e-5
     # the root is excluded: JD is a mean over the 9 non-root joints. Swapping two non-root cue
     # joints keeps the cue's scale, so only those two joints differ, each by ||c2 - c4||.
     cue, m = cue_from(motion, yaw, pitch)

@@ -37,8 +37,10 @@ import numbers
 
 import numpy as np
 
-from .cue import NUM_CUE_JOINTS, normalize_cue_array
-from .skeleton import CUE_JOINT_INDICES, JOINT_INDEX, NUM_JOINTS
+from .cue import normalize_cue_array
+from .skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES, JOINT_INDEX, NUM_JOINTS
+
+NUM_CUE_JOINTS = len(CUE_JOINT_NAMES)
 
 __all__ = [
     "JD_VIEWS",
@@ -214,9 +216,10 @@ def jd(
        :data:`anyact_runtime.skeleton.CUE_SKELETON_JOINTS` — is projected with the orthographic
        view projection of the module docstring at ``(yaw, pitch)`` (radians) to ``(F, 10, 2)``
        (x right, y down).
-    2. The projection is normalised with ``normalize_cue_array(proj, all-True mask)``: root
-       anchoring per frame and one global scale (mean non-root joint norm over the whole
-       sequence = 1).
+    2. The projection is normalised with ``normalize_cue_array(proj, cue mask)``: root
+       anchoring per frame and one global scale computed over the *same* valid joints as the
+       cue's (so a part that is missing from the cue does not change the generated side's
+       scale, and a perfect match scores 0 whatever the mask).
     3. The cue ``cue_joints`` ``(F, 10, 2)`` with ``cue_mask`` ``(F, 10)`` is passed through
        ``normalize_cue_array(cue_joints, cue_mask)`` too. That is a no-op (up to float32
        rounding) on an already-normalised cue and makes raw pixel cues (x right, y down) usable
@@ -234,7 +237,7 @@ def jd(
     yaw = _check_angle(yaw, "yaw")
     pitch = _check_angle(pitch, "pitch")
     proj = _ortho_project(pts, yaw, pitch)
-    gen, _ = normalize_cue_array(proj, np.ones(proj.shape[:2], dtype=bool))
+    gen, _ = normalize_cue_array(proj, valid)
     dist = np.linalg.norm(gen.astype(np.float64) - cue, axis=-1)[:, 1:]
     return float(dist[valid[:, 1:]].mean())
 
@@ -251,19 +254,19 @@ def _check_angle(value: object, name: str) -> float:
 def _jd_all_views(sparse3d: np.ndarray, cue: np.ndarray, valid: np.ndarray, views: np.ndarray) -> np.ndarray:
     """JD for every view at once, ``(V,)``; ``cue``/``valid`` already normalised/validated.
 
-    Equal to :func:`jd` per view (the normalisation is the all-valid case of
-    ``normalize_cue_array``, written out so that it broadcasts over views; orthographic
+    Equal to :func:`jd` per view (the normalisation is ``normalize_cue_array`` with the cue's
+    mask, written out so that it broadcasts over views; orthographic
     projection is linear, so anchoring before projecting is the same as after). A view in which
     the projection is degenerate (all joints on the root) gets ``inf``.
     """
     local = sparse3d - sparse3d[:, :1]  # root anchoring, (F, 10, 3)
     proj = _ortho_project_views(local, views)  # (V, F, 10, 2)
     norms = np.linalg.norm(proj[:, :, 1:], axis=-1)  # (V, F, 9)
-    scale = norms.mean(axis=(1, 2))  # (V,)
+    w = valid[None, :, 1:]
+    scale = (norms * w).sum(axis=(1, 2)) / w.sum()  # (V,) over the cue's valid joints
     ok = scale > 1e-9
     gen = proj / np.where(ok, scale, 1.0)[:, None, None, None]
     dist = np.linalg.norm(gen - cue[None], axis=-1)[:, :, 1:]  # (V, F, 9)
-    w = valid[None, :, 1:]
     out = (dist * w).sum(axis=(1, 2)) / w.sum()
     return np.where(ok, out, np.inf)
 
