@@ -20,6 +20,9 @@ model (``BertNormalizer(clean_text, handle_chinese_chars, lowercase, strip_accen
    characters, or one with a piece not in the vocabulary, becomes ``[UNK]``;
 7. ``[CLS]`` + pieces + ``[SEP]``, truncated to ``max_length`` (a warning says so).
 
+As in the HF tokenizer, the special-token strings ``[PAD] [UNK] [CLS] [SEP] [MASK]`` written
+literally (case-sensitive) in a text are matched first, on the raw text, and map to their ids.
+
 Prompt rules (:class:`TextEncoder`)
 -----------------------------------
 * A prompt must be ``str`` or UTF-8 ``bytes``; anything else, or bytes that are not valid
@@ -37,6 +40,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import unicodedata
 import warnings
 from pathlib import Path
@@ -87,6 +91,45 @@ _WHITESPACE = frozenset(
 _ASCII_PUNCT = frozenset('!"#$%&\'()*+,-./:;<=>?@[\\]^_`{|}~')
 
 
+# The HF tokenizer takes Unicode categories from the `unicode_categories` crate, whose tables
+# predate the characters below (added in Unicode 10-14, mostly marks and punctuation of rare
+# scripts): it treats them as ordinary letters, so we do too (found by tokenising every code
+# point with `tokenizers` 0.23 under Python's Unicode 14.0 tables). Three were re-categorised
+# since: U+166D (now So, punctuation there), U+1734 (now Mc, Mn there), U+111C9 (now Mn, Po there).
+_HF_UNKNOWN_RANGES = """
+61D 7FD 890-891 898-89F 8CA-8E2 9FD-9FE A76 AFA-AFF B55 C04 C3C C77 C84 D00 D3B-D3C D81
+EBA 180F 1885-1886 1ABF-1ACE 1B7D-1B7E 1DF6-1DFB 2E43-2E4F 2E52-2E5D A82C A8C5 A8FF A9BD
+10D24-10D27 10EAB-10EAD 10F46-10F50 10F55-10F59 10F82-10F89 11070 11073-11074 110C2 110CD
+111CF 1123E 1133B 11438-1143F 11442-11444 11446 1144B-1144F 1145A-1145B 1145D-1145E
+11660-1166C 116B9 1182F-11837 11839-1183B 1193B-1193C 1193E 11943-11946 119D4-119D7
+119DA-119DB 119E0 119E2 11A01-11A0A 11A33-11A38 11A3B-11A47 11A51-11A56 11A59-11A5B
+11A8A-11A96 11A98-11A9C 11A9E-11AA2 11C30-11C36 11C38-11C3D 11C3F 11C41-11C45 11C70-11C71
+11C92-11CA7 11CAA-11CB0 11CB2-11CB3 11CB5-11CB6 11D31-11D36 11D3A 11D3C-11D3D 11D3F-11D45
+11D47 11D90-11D91 11D95 11D97 11EF3-11EF4 11EF7-11EF8 11FFF 12FF1-12FF2 13430-13438
+16E97-16E9A 16F4F 16FE2 16FE4 1CF00-1CF2D 1CF30-1CF46 1E000-1E006 1E008-1E018 1E01B-1E021
+1E023-1E024 1E026-1E02A 1E130-1E136 1E2AE 1E2EC-1E2EF 1E944-1E94A 1E95E-1E95F
+"""
+
+
+def _parse_ranges(spec: str) -> frozenset[str]:
+    out = set()
+    for item in spec.split():
+        lo, _, hi = item.partition("-")
+        out.update(map(chr, range(int(lo, 16), int(hi or lo, 16) + 1)))
+    return frozenset(out)
+
+
+_HF_UNKNOWN = _parse_ranges(_HF_UNKNOWN_RANGES)
+_CATEGORY_OVERRIDE = {"\u166d": "Po", "\u1734": "Mn", "\U000111c9": "Po"}
+
+
+def _category(ch: str) -> str:
+    """The Unicode category as the HF tokenizer sees it ("Lo" for characters it does not know)."""
+    if ch in _HF_UNKNOWN:
+        return "Lo"
+    return _CATEGORY_OVERRIDE.get(ch) or unicodedata.category(ch)
+
+
 def _is_whitespace(ch: str) -> bool:
     return ch in _WHITESPACE
 
@@ -94,11 +137,11 @@ def _is_whitespace(ch: str) -> bool:
 def _is_control(ch: str) -> bool:
     if ch in "\t\n\r":
         return False
-    return unicodedata.category(ch)[0] == "C"   # Cc, Cf, Cs, Co, Cn
+    return _category(ch) in ("Cc", "Cf", "Cs", "Co")   # not Cn: unassigned code points stay
 
 
 def _is_punctuation(ch: str) -> bool:
-    return ch in _ASCII_PUNCT or unicodedata.category(ch)[0] == "P"
+    return ch in _ASCII_PUNCT or _category(ch)[0] == "P"
 
 
 def _is_cjk(cp: int) -> bool:
@@ -121,7 +164,7 @@ def normalize(text: str) -> str:
             out.append(ch)
     text = unicodedata.normalize("NFD", "".join(out))
     # lowercase per character (as the HF normalizer does: no context-dependent final sigma)
-    return "".join(ch.lower() for ch in text if unicodedata.category(ch) != "Mn")
+    return "".join(ch.lower() for ch in text if _category(ch) != "Mn")
 
 
 def pre_tokenize(text: str) -> list[str]:
@@ -179,6 +222,8 @@ class WordPieceTokenizer:
         except KeyError as e:
             raise AnyActError(f"vocabulary {vocab_path} lacks the special token {e}") from None
         self._cache: dict[str, list[int]] = {}
+        specials = [t for t in ("[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]") if t in self.vocab]
+        self._special_re = re.compile("(" + "|".join(map(re.escape, sorted(specials, key=len, reverse=True))) + ")")
 
     def __len__(self) -> int:
         return len(self.vocab)
@@ -216,8 +261,12 @@ class WordPieceTokenizer:
     def tokenize_ids(self, text: str) -> list[int]:
         """Word-piece ids of ``text`` without special tokens and without truncation."""
         ids: list[int] = []
-        for word in pre_tokenize(normalize(text)):
-            ids.extend(self._wordpiece(word))
+        for k, part in enumerate(self._special_re.split(text)):
+            if k % 2:                      # a literal special token
+                ids.append(self.vocab[part])
+                continue
+            for word in pre_tokenize(normalize(part)):
+                ids.extend(self._wordpiece(word))
         return ids
 
     def tokenize(self, text: str) -> list[str]:
@@ -315,10 +364,14 @@ class TextEncoder:
         if not texts:
             raise TextError("texts is empty: give at least one prompt")
         prompts = [check_prompt(t) for t in texts]
-        ids, mask = self.tokenizer.encode_batch(prompts)
-        feeds = {"input_ids": ids, "attention_mask": mask}
-        out = self.session.run([self._output], {k: v for k, v in feeds.items() if k in self._inputs})[0]
-        return np.ascontiguousarray(out, dtype=np.float32)
+        out = np.empty((len(prompts), TEXT_DIM), dtype=np.float32)
+        # one run per prompt, unpadded: a prompt's vector never depends on the other prompts of
+        # the call (and quantised graphs with per-call activation scales stay batch-invariant)
+        for b, p in enumerate(prompts):
+            ids, mask = self.tokenizer.encode(p)
+            feeds = {"input_ids": ids[None], "attention_mask": mask[None]}
+            out[b] = self.session.run([self._output], {k: v for k, v in feeds.items() if k in self._inputs})[0][0]
+        return out
 
     def unconditional(self, batch: int | None = None) -> np.ndarray:
         """The explicit unconditional embedding: zeros ``(384,)`` (or ``(batch, 384)``).
