@@ -36,3 +36,35 @@ test: $(VENV)/.full data
 
 clean-data:
 	rm -rf $(DATA)
+
+# ---- base generator (issue 3) ----------------------------------------------------------
+.PHONY: train-tokenizer tokens train-mask train-residual train-length train-base export eval-base
+
+train-tokenizer: $(VENV)/.full data
+	$(PY) -m anyact_training.train_tokenizer --out runs/tokenizer --steps 4500
+
+tokens: $(VENV)/.full data
+	HF_HUB_OFFLINE=1 $(PY) -m anyact_training.tokens --tokenizer runs/tokenizer/best.pt --out $(DATA)/tokens
+
+train-mask: $(VENV)/.full
+	$(PY) -m anyact_training.train_generator --stage mask --steps 3000
+
+train-residual: $(VENV)/.full
+	$(PY) -m anyact_training.train_generator --stage residual --steps 3000
+
+train-length: $(VENV)/.full
+	$(PY) -m anyact_training.train_generator --stage length --steps 1500
+
+train-base: train-tokenizer tokens train-mask train-residual train-length
+
+export: $(VENV)/.full
+	$(PY) -m anyact_export.generator --runs runs --data $(DATA)/processed --out models/base
+
+runs/evaluator/best.pt: | $(VENV)/.full
+	$(PY) -m anyact_training.evaluator train --out runs/evaluator --steps 1500
+
+eval-base: $(VENV)/.full data runs/evaluator/best.pt
+	HF_HUB_OFFLINE=1 $(PY) -m anyact_training.evaluator eval-base --json results/base_eval.json
+
+bench: $(VENV)/.full
+	$(PY) -m anyact_export.bench

@@ -2,5 +2,12 @@
 from .errors import AnyActError, BvhError
 from .motion import Motion
 
-__all__ = ["AnyActError", "BvhError", "Motion"]
+
+def generate(text=None, seconds=None, seed=0, **options) -> Motion:
+    """Text -> Motion on the canonical skeleton at 20 fps (see anyact_runtime.generator.generate)."""
+    from .generator import generate as _generate
+    return _generate(text=text, seconds=seconds, seed=seed, **options)
+
+
+__all__ = ["AnyActError", "BvhError", "Motion", "generate"]
 __version__ = "0.1.0"

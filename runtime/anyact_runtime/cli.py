@@ -62,10 +62,33 @@ def cmd_demo(args) -> dict:
             "max_joint_error_mm": round(err * 1000, 6), "written": str(path)}
 
 
+def cmd_generate(args) -> dict:
+    from .generator import generate
+
+    text = None if args.unconditional else args.text
+    if text is None and not args.unconditional:
+        raise AnyActError("give --text \"...\" (or --unconditional to generate without text)")
+    motion = generate(text=text, seconds=args.seconds, seed=args.seed, steps=args.steps, cond_scale=args.cond_scale,
+                      temperature=args.temperature)
+    motion.save_bvh(args.output)
+    return {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
+            "text": text, "seed": args.seed}
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="anyact", description="AnyAct: any character's video -> a 3D human performance (BVH).",
-                                 epilog="example:  anyact metrics out.bvh --cue cue.npz")
+                                 epilog="example:  anyact generate --text \"a person walks forward\" --seconds 4 --seed 0 -o walk.bvh")
     sub = ap.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("generate", help="text -> motion BVH")
+    g.add_argument("--text", help="the prompt, e.g. \"a person walks forward\"")
+    g.add_argument("--unconditional", action="store_true", help="generate without text (explicit)")
+    g.add_argument("--seconds", type=float, default=None, help="length in seconds (default: estimated from the text; max 10)")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--steps", type=int, default=10, help="masked decoding steps")
+    g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
+    g.add_argument("--temperature", type=float, default=1.0)
+    g.add_argument("-o", "--output", required=True, help="output .bvh")
+    g.set_defaults(func=cmd_generate)
     m = sub.add_parser("metrics", help="print motion metrics (and JD-Min against a cue) as one JSON object")
     m.add_argument("motion", help="a BVH file on the canonical skeleton")
     m.add_argument("--cue", help="a cue .npz (joints, mask, fps, size)")

@@ -38,8 +38,9 @@ def topk_keep(num_codes: int, keep_ratio: float) -> int:
 
 def gumbel(u: np.ndarray) -> np.ndarray:
     """Gumbel noise from uniform draws in [0, 1), float32."""
-    u = np.asarray(u, dtype=np.float64)
-    return (-np.log(-np.log(np.clip(u, 1e-20, 1.0)).clip(1e-20))).astype(np.float32)
+    u = np.clip(np.asarray(u, dtype=np.float64), 1e-20, 1.0)
+    inner = np.maximum(-np.log(u), 1e-20)
+    return (-np.log(inner)).astype(np.float32)
 
 
 def filtered_sample(logits: np.ndarray, k: int, temperature: float, noise: np.ndarray) -> np.ndarray:

@@ -1,0 +1,79 @@
+"""`make bench`: per-stage latency of the shipped runtime path, torch eager side by side.
+
+Base generator, one 10 s motion (50 tokens), 2 threads: text encoding, the guided sampling loop
+(10 masked steps + 5 residual layers, conditional and unconditional rows batched), decoding,
+BVH writing; and the same sampling loop in torch eager. The eager models are built from the
+shipped configuration with random weights (latency depends on the shapes, not the values, and
+the trained torch checkpoints are not shipped). Median of `--repeats` runs; peak RSS at the end.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from anyact_runtime.features import FPS, features_to_motion
+from anyact_runtime.generator import BaseGenerator, SampleOptions
+from anyact_training.generator import MaskTransformer, ResidualTransformer, TransformerConfig
+from anyact_training.reference import reference_tokens
+
+
+def timed(fn, repeats: int):
+    ts, out = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts)), out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(2)
+    gen = BaseGenerator()
+    n = gen.tokens_for_seconds(args.seconds)
+    opts = SampleOptions()
+    gen.text_vector("warm up")
+    t_text, vec = timed(lambda: gen.text_vector("a person walks forward and waves the right hand"), args.repeats)
+    rng = np.random.default_rng(0)
+    gen.sample_tokens(vec, n, rng.random, opts)  # warm-up
+    t_loop, tokens = timed(lambda: gen.sample_tokens(vec, n, np.random.default_rng(0).random, opts), args.repeats)
+    t_dec, feats = timed(lambda: gen.decode(tokens), args.repeats)
+    motion = features_to_motion(feats, FPS)
+    tmp = Path(tempfile.mkdtemp()) / "bench.bvh"
+    t_bvh, _ = timed(lambda: motion.save_bvh(tmp), args.repeats)
+    c = TransformerConfig(**gen.card["config"]["transformer"])
+    mask, res = MaskTransformer(c).eval(), ResidualTransformer(c).eval()
+    reference_tokens(mask, res, vec, n, np.random.default_rng(0).random, steps=opts.steps)  # warm-up
+    t_eager, _ = timed(lambda: reference_tokens(mask, res, vec, n, np.random.default_rng(0).random, steps=opts.steps), args.repeats)
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    res_ = {"motion_seconds": args.seconds, "tokens": n, "threads": 2,
+            "text_encode_s": t_text, "sampling_loop_onnx_s": t_loop, "decode_s": t_dec, "bvh_write_s": t_bvh,
+            "total_onnx_s": t_text + t_loop + t_dec + t_bvh, "sampling_loop_torch_eager_s": t_eager,
+            "eager_over_onnx": t_eager / t_loop, "peak_rss_mb": rss_mb,
+            "targets": {"sampling_loop_onnx_s": "<= 0.3", "eager_over_onnx": ">= 2"}}
+    print(f"base generator, {args.seconds:g} s motion ({n} tokens), 2 threads, median of {args.repeats}")
+    print(f"  text encoding          {t_text * 1000:8.1f} ms")
+    print(f"  sampling loop (ONNX)   {t_loop * 1000:8.1f} ms   target <= 300 ms")
+    print(f"  sampling loop (eager)  {t_eager * 1000:8.1f} ms   ratio eager/ONNX = {t_eager / t_loop:.2f}x (target >= 2x)")
+    print(f"  decoding               {t_dec * 1000:8.1f} ms")
+    print(f"  BVH writing            {t_bvh * 1000:8.1f} ms")
+    print(f"  total (ONNX path)      {res_['total_onnx_s'] * 1000:8.1f} ms")
+    print(f"  peak RSS               {rss_mb:8.1f} MB")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res_, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

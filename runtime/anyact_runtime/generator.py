@@ -1,0 +1,155 @@
+"""The base text-to-motion generator at run time: ONNX graphs + the numpy sampling loop.
+
+Graphs (``models/base/``, written by ``make export``):
+
+* ``mask_transformer.onnx``: (tokens (B,N) int64, text (B,384), drop (B,), lengths (B,) int64)
+  -> logits (B,N,C) of the base RVQ layer;
+* ``residual_transformer.onnx``: (tokens (B,N,Q), q (B,), text, drop, lengths) -> logits of layer q;
+* ``decoder.onnx``: tokens (B,N,Q) -> features (B,4N,257) (de-normalised);
+* ``length_estimator.onnx``: text (B,384) -> logits over token lengths 0..max_tokens;
+* ``base.json``: the model card and the configuration the sampler needs.
+
+Guidance: the conditional and unconditional rows (drop flag 0 / 1) are batched in one
+``session.run``; logits = u + scale (t - u), scale 4 by default.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import AnyActError
+from .features import FPS, features_to_motion
+from .motion import Motion
+from .sampling import guide, masked_decode, residual_decode, softmax
+from .sessions import session
+from .text import TextEncoder, models_dir
+
+MAX_SECONDS_DEFAULT = 10.0
+
+
+@dataclass
+class SampleOptions:
+    steps: int = 10
+    cond_scale: float = 4.0
+    keep_ratio: float = 0.1
+    temperature: float = 1.0
+    residual_temperature: float = 1.0
+
+    def validate(self) -> None:
+        if not (isinstance(self.steps, (int, np.integer)) and 1 <= self.steps <= 100):
+            raise AnyActError(f"steps must be an integer in 1..100, got {self.steps!r}")
+        for name in ("cond_scale", "keep_ratio", "temperature", "residual_temperature"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise AnyActError(f"{name} must be a finite number, got {v!r}")
+        if not 0 < self.keep_ratio <= 1:
+            raise AnyActError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
+        if self.temperature <= 0 or self.residual_temperature <= 0:
+            raise AnyActError("temperatures must be > 0")
+
+
+class BaseGenerator:
+    """Sessions are created once per process (see sessions.py); instances are cheap."""
+
+    def __init__(self, model_dir: str | Path | None = None, text_model_dir: str | Path | None = None):
+        self.dir = Path(model_dir) if model_dir else models_dir() / "base"
+        card_path = self.dir / "base.json"
+        if not card_path.is_file():
+            raise AnyActError(f"base generator not found: {card_path} is missing (run `make export`)")
+        self.card = json.loads(card_path.read_text())
+        cfg = self.card["config"]
+        self.num_codes = int(cfg["num_codes"])
+        self.num_quantizers = int(cfg["num_quantizers"])
+        self.max_tokens = int(cfg["max_tokens"])
+        self.downsample = int(cfg["downsample"])
+        self.mask_id = self.num_codes
+        self.mask = session(self.dir / "mask_transformer.onnx")
+        self.residual = session(self.dir / "residual_transformer.onnx")
+        self.decoder = session(self.dir / "decoder.onnx")
+        self.length = session(self.dir / "length_estimator.onnx")
+        self.text_dir = text_model_dir
+        self._text: TextEncoder | None = None
+
+    @property
+    def max_seconds(self) -> float:
+        return self.max_tokens * self.downsample / FPS
+
+    def text_vector(self, text: str | bytes | None) -> np.ndarray:
+        """(384,) float32: the prompt's sentence vector; None = the explicit unconditional vector."""
+        if self._text is None:
+            self._text = TextEncoder(self.text_dir)
+        if text is None:
+            return self._text.unconditional(1)[0]
+        return self._text.encode([text])[0]
+
+    def tokens_for_seconds(self, seconds: float) -> int:
+        if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not np.isfinite(seconds):
+            raise AnyActError(f"seconds must be a number, got {seconds!r}")
+        if not 0 < seconds <= self.max_seconds:
+            raise AnyActError(f"seconds must be in (0, {self.max_seconds:g}], got {seconds:g} "
+                              f"(the model generates at most {self.max_seconds:g} s)")
+        return int(max(1, round(seconds * FPS / self.downsample)))
+
+    def estimate_tokens(self, text_vec: np.ndarray, rng: np.random.Generator) -> int:
+        logits = self.length.run(None, {"text": text_vec[None].astype(np.float32)})[0][0]
+        p = softmax(logits.astype(np.float64))
+        p[:2] = 0.0  # at least 2 tokens (0.4 s)
+        return int(rng.choice(len(p), p=p / p.sum()))
+
+    # --- the three graph calls the loop needs ----------------------------------------------
+    def mask_logits(self, ids: np.ndarray, text_vec: np.ndarray, drops: np.ndarray) -> np.ndarray:
+        """Rows of one sequence under several drop flags: (R, N, C)."""
+        r, n = len(drops), ids.shape[0]
+        return self.mask.run(None, {
+            "tokens": np.broadcast_to(ids, (r, n)).astype(np.int64),
+            "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),
+            "drop": np.asarray(drops, np.float32), "lengths": np.full(r, n, np.int64)})[0]
+
+    def residual_logits(self, tokens: np.ndarray, q: int, text_vec: np.ndarray, drops: np.ndarray) -> np.ndarray:
+        r, (n, nq) = len(drops), tokens.shape
+        return self.residual.run(None, {
+            "tokens": np.broadcast_to(tokens, (r, n, nq)).astype(np.int64), "q": np.full(r, q, np.int64),
+            "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),
+            "drop": np.asarray(drops, np.float32), "lengths": np.full(r, n, np.int64)})[0]
+
+    def decode(self, tokens: np.ndarray) -> np.ndarray:
+        return self.decoder.run(None, {"tokens": tokens[None].astype(np.int64)})[0][0]
+
+    def sample_tokens(self, text_vec: np.ndarray, n_tokens: int, uniform, opts: SampleOptions) -> np.ndarray:
+        drops = np.array([0.0, 1.0], np.float32)  # [text, nothing]
+        base = masked_decode(lambda ids: guide(self.mask_logits(ids, text_vec, drops), opts.cond_scale),
+                             n_tokens, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
+        return residual_decode(lambda t, q: guide(self.residual_logits(t, q, text_vec, drops), opts.cond_scale),
+                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio, opts.residual_temperature)
+
+    def generate(self, text: str | bytes | None, seconds: float | None = None, seed: int = 0,
+                 opts: SampleOptions | None = None) -> Motion:
+        opts = opts or SampleOptions()
+        opts.validate()
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise AnyActError(f"seed must be a non-negative integer, got {seed!r}")
+        rng = np.random.default_rng(int(seed))
+        text_vec = self.text_vector(text)
+        n = self.tokens_for_seconds(seconds) if seconds is not None else self.estimate_tokens(text_vec, rng)
+        tokens = self.sample_tokens(text_vec, n, lambda shape: rng.random(shape), opts)
+        return features_to_motion(self.decode(tokens), FPS)
+
+
+_default: BaseGenerator | None = None
+
+
+def default_generator() -> BaseGenerator:
+    global _default
+    if _default is None:
+        _default = BaseGenerator()
+    return _default
+
+
+def generate(text: str | bytes | None = None, seconds: float | None = None, seed: int = 0, **sample_options) -> Motion:
+    """Text -> Motion (20 fps, canonical skeleton). ``text=None`` generates unconditionally (an
+    empty string is an error, so "no text" is never an accident); ``seconds=None`` lets the
+    length estimator choose. Same seed -> same motion (byte-identical BVH)."""
+    return default_generator().generate(text, seconds, seed, SampleOptions(**sample_options))
