@@ -5,6 +5,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SHARED ?= ../shared
 DATA := data
+# Nothing is ever fetched from a model hub: the MiniLM weights ship inside a PyPI package.
+export HF_HUB_OFFLINE := 1
 
 .PHONY: demo test data bench clean-data
 
@@ -24,7 +26,7 @@ $(VENV)/.full: pyproject.toml
 	touch $@ $(VENV)/.runtime
 
 demo: $(VENV)/.runtime
-	$(PY) -m anyact_runtime.cli demo --shared $(SHARED) -o demo_out
+	$(PY) -m anyact_runtime.cli demo -o demo_out
 
 $(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py training/anyact_training/captions.py runtime/anyact_runtime/features.py runtime/anyact_runtime/motion.py runtime/anyact_runtime/bvh.py
 	$(PY) -m anyact_training.data --shared $(SHARED) --out $(DATA)

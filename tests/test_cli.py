@@ -50,7 +50,7 @@ def test_metrics_cue_length_mismatch(tmp_path, raw_takes, capsys):
 
 def test_demo_round_trip(tmp_path):
     from tests.conftest import SHARED
-    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "demo", "--shared", str(SHARED), "-o", str(tmp_path)],
+    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "roundtrip", "--shared", str(SHARED), "-o", str(tmp_path)],
                          capture_output=True, text=True, check=True)
     res = json.loads(out.stdout)
     assert res["max_joint_error_mm"] < 1.0

@@ -64,3 +64,16 @@ def test_bad_requests_get_clear_errors(kwargs, match):
 def test_unconditional_is_explicit():
     m = generate(text=None, seconds=2, seed=0)
     assert m.num_frames == 40 and np.isfinite(m.joints()).all()
+
+
+def test_demo_writes_a_bvh(tmp_path):
+    import json
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "demo", "-o", str(tmp_path)],
+                         capture_output=True, text=True, check=True)
+    res = json.loads(out.stdout)
+    from anyact_runtime.motion import Motion
+    m = Motion.load_bvh(tmp_path / "demo.bvh")
+    assert m.num_frames == res["frames"] == 120
+    assert res["metrics"]["jitter"] >= 0

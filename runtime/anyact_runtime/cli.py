@@ -35,8 +35,26 @@ def cmd_metrics(args) -> dict:
     return compute_metrics(motion.joints(), FPS, cue_joints, cue_mask)
 
 
+DEMO_PROMPT = "a person walks forward and waves the right hand"
+
+
 def cmd_demo(args) -> dict:
-    """Until the generator ships: the BVH round trip on one take read from ../shared."""
+    """The main job on the project's own default input (no ../shared needed): text -> BVH."""
+    from .features import FPS
+    from .generator import generate
+    from .metrics import compute_metrics
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    motion = generate(text=DEMO_PROMPT, seconds=6.0, seed=0)
+    path = out / "demo.bvh"
+    motion.save_bvh(path)
+    return {"prompt": DEMO_PROMPT, "seconds": motion.seconds, "frames": motion.num_frames, "written": str(path),
+            "metrics": compute_metrics(motion.joints(), FPS)}
+
+
+def cmd_roundtrip(args) -> dict:
+    """The BVH round trip on one take read from ../shared (features decode exactly)."""
     from .bvh import parse_bvh
     from .features import FPS, features_to_motion, motion_start, motion_to_features
     from .motion import Motion
@@ -93,10 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("motion", help="a BVH file on the canonical skeleton")
     m.add_argument("--cue", help="a cue .npz (joints, mask, fps, size)")
     m.set_defaults(func=cmd_metrics)
-    d = sub.add_parser("demo", help="run the demo job (now: the BVH round trip on a shipped-data take)")
-    d.add_argument("--shared", default="../shared")
+    d = sub.add_parser("demo", help="run the main job on the shipped default input")
     d.add_argument("-o", "--output", default="demo_out")
     d.set_defaults(func=cmd_demo)
+    r = sub.add_parser("roundtrip", help="BVH -> features -> BVH on one mocap take from ../shared")
+    r.add_argument("--shared", default="../shared")
+    r.add_argument("-o", "--output", default="demo_out")
+    r.set_defaults(func=cmd_roundtrip)
     return ap
 
 

@@ -1,0 +1,175 @@
+"""Motion condition learning: train the adapters on the frozen base masked transformer.
+
+    python -m anyact_training.train_adapters --stage 1                 # 3D-LA + 3D-GA, CE + 0.01 L_O
+    python -m anyact_training.train_adapters --stage 2                 # 2D-LA + 3D-GA (3D-LA frozen),
+                                                                       # CE + 0.01 L_O + 10 L_3D
+    ... --ablation no_l3d | no_ga | no_lo | ga_frozen                   # the ablations of `make eval`
+
+Needs data/tokens (python -m anyact_training.tokens), data/condition
+(python -m anyact_training.condition_data) and runs/mask/best.pt. Each run resumes from
+<out>/last.pt. Condition dropout: the local cue is dropped with probability 0.1 (so guidance can
+switch it off) and the global adapter's input with probability 0.3 (it is absent at inference).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .adapters import Adapter, adapted_logits, alignment_loss, freeze, orthogonality_loss
+from .common import train_loop
+from .generator import MaskTransformer, TransformerConfig
+from .train_generator import TokenSet, corrupt
+
+CUE_DROP = 0.1
+GA_DROP = 0.3
+LAMBDA_O = 0.01
+LAMBDA_3D = 10.0
+
+
+class ConditionSet(TokenSet):
+    """Tokens + frame-aligned conditions (token i covers frames 4i .. 4i + 3)."""
+
+    def __init__(self, tokens: Path, condition: Path, split: str):
+        super().__init__(tokens, split)
+        c = np.load(condition / f"{split}.npz")
+        assert list(c["names"]) == self.names, "condition data and tokens disagree: rebuild both"
+        self.fstarts = c["starts"]
+        self.local3d, self.glob, self.local2d = c["local3d"], c["global_"], c["local2d"]
+
+    def cond_batch(self, rng, size: int, max_tokens: int, pad_id: int, takes=None):
+        takes = rng.choice(np.flatnonzero(self.lengths >= 2), size=size) if takes is None else np.asarray(takes)
+        lens = np.minimum(self.lengths[takes], max_tokens)
+        n = int(lens.max())
+        tok = np.full((len(takes), n), pad_id, np.int64)
+        l3 = np.zeros((len(takes), 4 * n, 40), np.float32)
+        gl = np.zeros((len(takes), 4 * n, 5), np.float32)
+        l2 = np.zeros((len(takes), 4 * n, 30), np.float32)
+        views = rng.integers(0, self.local2d.shape[0], size=len(takes))
+        for b, (t, ln) in enumerate(zip(takes, lens)):
+            off = int(rng.integers(0, self.lengths[t] - ln + 1))
+            tok[b, :ln] = self.tokens[self.starts[t] + off:self.starts[t] + off + ln, 0]
+            f0 = self.fstarts[t] + 4 * off
+            l3[b, :4 * ln] = self.local3d[f0:f0 + 4 * ln]
+            g = self.glob[f0:f0 + 4 * ln].copy()
+            g[:, :2] -= g[:1, :2]  # the window's own start
+            gl[b, :4 * ln] = g
+            l2[b, :4 * ln] = self.local2d[views[b], f0:f0 + 4 * ln]
+        caps = self.caption_ids[takes, rng.integers(0, self.caption_ids.shape[1], size=len(takes))]
+        text = torch.from_numpy(self.text[caps])
+        drop = torch.from_numpy((rng.random(len(takes)) < 0.1).astype(np.float32))
+        return (torch.from_numpy(tok), torch.from_numpy(lens.astype(np.int64)), text, drop,
+                torch.from_numpy(l3), torch.from_numpy(gl), torch.from_numpy(l2))
+
+
+def load_base(path: Path) -> MaskTransformer:
+    st = torch.load(path, map_location="cpu", weights_only=False)
+    m = MaskTransformer(TransformerConfig(**st["config"]["transformer"]))
+    m.load_state_dict(st["model"])
+    return freeze(m)
+
+
+class AdapterBundle(torch.nn.Module):
+    """The trainable (and frozen) adapters of one stage, saved together."""
+
+    def __init__(self, base: MaskTransformer, stage: int, ablation: str):
+        super().__init__()
+        self.local = Adapter(base, "local3d" if stage == 1 else "local2d")
+        self.glob = Adapter(base, "global") if ablation != "no_ga" else None
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stage", type=int, choices=[1, 2], required=True)
+    ap.add_argument("--ablation", default="none", choices=["none", "no_l3d", "no_ga", "no_lo", "ga_frozen"])
+    ap.add_argument("--tokens", type=Path, default=Path("data/tokens"))
+    ap.add_argument("--condition", type=Path, default=Path("data/condition"))
+    ap.add_argument("--base", type=Path, default=Path("runs/mask/best.pt"))
+    ap.add_argument("--stage1", type=Path, default=None, help="stage-1 run folder (default runs/adapter1[_<ablation>])")
+    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=2e-4)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    suffix = "" if args.ablation == "none" else f"_{args.ablation}"
+    s1_suffix = suffix if args.ablation in ("no_ga", "no_lo") else ""  # these change stage 1 too
+    out = args.out or Path("runs") / f"adapter{args.stage}{suffix}"
+    base = load_base(args.base)
+    c = base.c
+    train = ConditionSet(args.tokens, args.condition, "train")
+    val = ConditionSet(args.tokens, args.condition, "val")
+    bundle = AdapterBundle(base, args.stage, args.ablation)
+    la3d = None
+    if args.stage == 2:
+        s1 = torch.load((args.stage1 or Path("runs") / f"adapter1{s1_suffix}") / "best.pt", map_location="cpu", weights_only=False)
+        prev = AdapterBundle(base, 1, args.ablation)
+        prev.load_state_dict(s1["model"])
+        la3d = freeze(prev.local)
+        if bundle.glob is not None:
+            bundle.glob.load_state_dict(prev.glob.state_dict())
+            if args.ablation == "ga_frozen":
+                freeze(bundle.glob)
+    lam_o = 0.0 if args.ablation == "no_lo" else LAMBDA_O
+    lam_3d = 0.0 if args.ablation == "no_l3d" else LAMBDA_3D
+    params = [p for p in bundle.parameters() if p.requires_grad]
+    print(f"adapter stage {args.stage} ({args.ablation}): {sum(p.numel() for p in params) / 1e6:.2f} M trainable", flush=True)
+    opt = torch.optim.AdamW(params, lr=args.lr, betas=(0.9, 0.99), weight_decay=1e-5)
+
+    def losses(batch, rng, train_mode: bool):
+        tok, lens, text, drop, l3, gl, l2 = batch
+        b = len(lens)
+        x, target = corrupt(tok, lens, c, rng)
+        emb = base.embed(x, text, drop)
+        cue_drop = torch.from_numpy((rng.random(b) < CUE_DROP).astype(np.float32)) if train_mode else torch.zeros(b)
+        local_in = l3 if args.stage == 1 else l2
+        res_local = bundle.local(emb, local_in, lens, cue_drop)
+        sets = [res_local]
+        l_o = torch.zeros(())
+        if bundle.glob is not None:
+            ga_drop = torch.from_numpy((rng.random(b) < GA_DROP).astype(np.float32)) if train_mode else torch.ones(b)
+            res_g = bundle.glob(emb, gl, lens, ga_drop)
+            sets.append(res_g)
+            if lam_o > 0:
+                l_o = orthogonality_loss(res_g, res_local, lens)
+        logits = adapted_logits(base, x, text, drop, lens, sets)
+        ce = F.cross_entropy(logits[target], tok[target], label_smoothing=0.1)
+        l_3d = torch.zeros(())
+        if la3d is not None and lam_3d > 0:
+            with torch.no_grad():
+                res_3d = la3d(emb, l3, lens, cue_drop)
+            l_3d = alignment_loss(res_local, res_3d, lens)
+        acc = (logits[target].argmax(-1) == tok[target]).float().mean()
+        return ce + lam_o * l_o + lam_3d * l_3d, ce, l_o, l_3d, acc
+
+    def step_fn(step):
+        rng = np.random.default_rng(args.seed * 1_000_003 + step)
+        loss, ce, l_o, l_3d, acc = losses(train.cond_batch(rng, args.batch, c.max_tokens, c.pad_id), rng, True)
+        return {"loss": loss, "ce": ce.detach(), "l_o": l_o.detach(), "l_3d": l_3d.detach(), "acc": acc.detach()}
+
+    def eval_fn():
+        rng = np.random.default_rng(12345)
+        ces, accs = [], []
+        for s in range(0, len(val), 64):
+            takes = np.arange(s, min(s + 64, len(val)))
+            _, ce, _, _, acc = losses(val.cond_batch(rng, len(takes), c.max_tokens, c.pad_id, takes), rng, False)
+            ces.append(float(ce)); accs.append(float(acc))
+        return {"val_ce": float(np.mean(ces)), "val_acc": float(np.mean(accs)), "score": float(np.mean(ces))}
+
+    config = {"stage": args.stage, "ablation": args.ablation, "transformer": c.to_dict(),
+              "lambda_o": lam_o, "lambda_3d": lam_3d, "args": {k: str(v) for k, v in vars(args).items()}}
+    final = train_loop(out=out, model=bundle, opt=opt, steps=args.steps, lr=args.lr, warmup=100,
+                       step_fn=step_fn, eval_fn=eval_fn, config=config, eval_every=250)
+    print(json.dumps(final))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
