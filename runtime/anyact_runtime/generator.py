@@ -37,11 +37,12 @@ class SampleOptions:
     keep_ratio: float = 0.1
     temperature: float = 1.0
     residual_temperature: float = 1.0
+    cue_scale: float = 2.0
 
     def validate(self) -> None:
         if not (isinstance(self.steps, (int, np.integer)) and 1 <= self.steps <= 100):
             raise AnyActError(f"steps must be an integer in 1..100, got {self.steps!r}")
-        for name in ("cond_scale", "keep_ratio", "temperature", "residual_temperature"):
+        for name in ("cond_scale", "cue_scale", "keep_ratio", "temperature", "residual_temperature"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v):
                 raise AnyActError(f"{name} must be a finite number, got {v!r}")
@@ -54,8 +55,12 @@ class SampleOptions:
 class BaseGenerator:
     """Sessions are created once per process (see sessions.py); instances are cheap."""
 
-    def __init__(self, model_dir: str | Path | None = None, text_model_dir: str | Path | None = None):
+    def __init__(self, model_dir: str | Path | None = None, text_model_dir: str | Path | None = None,
+                 cue_model_dir: str | Path | None = None):
         self.dir = Path(model_dir) if model_dir else models_dir() / "base"
+        self.cue_dir = Path(cue_model_dir) if cue_model_dir else models_dir() / "condition"
+        cue_graph = self.cue_dir / "mask_transformer_cue.onnx"
+        self.cue = session(cue_graph) if cue_graph.is_file() else None
         card_path = self.dir / "base.json"
         if not card_path.is_file():
             raise AnyActError(f"base generator not found: {card_path} is missing (run `make export`)")
@@ -115,6 +120,19 @@ class BaseGenerator:
             "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),
             "drop": np.asarray(drops, np.float32), "lengths": np.full(r, n, np.int64)})[0]
 
+    def cue_logits(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray) -> np.ndarray:
+        """The three guidance rows u (no text, no cue), t (text), tc (text + cue): (3, N, C)."""
+        if self.cue is None:
+            raise AnyActError(f"no cue adapter in {self.cue_dir}: generating from a cue needs "
+                              f"mask_transformer_cue.onnx (run `make export-condition`)")
+        n = ids.shape[0]
+        return self.cue.run(None, {
+            "tokens": np.broadcast_to(ids, (3, n)).astype(np.int64),
+            "text": np.broadcast_to(text_vec, (3, text_vec.shape[0])).astype(np.float32),
+            "drop": np.array([1.0, 0.0, 0.0], np.float32), "lengths": np.full(3, n, np.int64),
+            "cue": np.broadcast_to(cue_feat, (3,) + cue_feat.shape).astype(np.float32),
+            "cue_drop": np.array([1.0, 1.0, 0.0], np.float32)})[0]
+
     def decode(self, tokens: np.ndarray) -> np.ndarray:
         return self.decoder.run(None, {"tokens": tokens[None].astype(np.int64)})[0][0]
 
@@ -125,16 +143,51 @@ class BaseGenerator:
         return residual_decode(lambda t, q: guide(self.residual_logits(t, q, text_vec, drops), opts.cond_scale),
                                base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio, opts.residual_temperature)
 
+    def sample_tokens_cue(self, text_vec: np.ndarray, cue_feat: np.ndarray, uniform, opts: SampleOptions) -> np.ndarray:
+        """Two-scale guidance on the base layer: u + cond_scale (t - u) + cue_scale (tc - t);
+        the residual layers are guided by the text only. cue_feat: (4N, 30)."""
+        n = cue_feat.shape[0] // self.downsample
+        s1, s2 = np.float32(opts.cond_scale), np.float32(opts.cue_scale)
+
+        def logits(ids):
+            u, t, tc = self.cue_logits(ids, text_vec, cue_feat)
+            return u + s1 * (t - u) + s2 * (tc - t)
+
+        base = masked_decode(logits, n, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
+        drops = np.array([0.0, 1.0], np.float32)
+        return residual_decode(lambda t, q: guide(self.residual_logits(t, q, text_vec, drops), opts.cond_scale),
+                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio, opts.residual_temperature)
+
+    def cue_features(self, cue) -> np.ndarray:
+        """A Cue -> the model's (4N, 30) input: normalised at 20 fps, cropped to whole tokens."""
+        from .cue import normalized
+        joints, mask = normalized(cue)
+        m = len(joints)
+        if m / FPS > self.max_seconds + 1e-9:
+            raise AnyActError(f"the cue lasts {m / FPS:.2f} s at {FPS:g} fps; the model generates at most "
+                              f"{self.max_seconds:g} s: trim the clip (or pass a shorter stretch of frames)")
+        n = m // self.downsample
+        if n < 1:
+            raise AnyActError(f"the cue is too short: {m} frames at {FPS:g} fps, at least {self.downsample} needed")
+        feat = np.concatenate([joints.reshape(m, -1), mask.astype(np.float32)], axis=1)
+        return feat[: n * self.downsample]
+
     def generate(self, text: str | bytes | None, seconds: float | None = None, seed: int = 0,
-                 opts: SampleOptions | None = None) -> Motion:
+                 opts: SampleOptions | None = None, cue=None) -> Motion:
+        """Text (and optionally a Cue) -> Motion. With a cue, its length sets the motion's."""
         opts = opts or SampleOptions()
         opts.validate()
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise AnyActError(f"seed must be a non-negative integer, got {seed!r}")
         rng = np.random.default_rng(int(seed))
         text_vec = self.text_vector(text)
-        n = self.tokens_for_seconds(seconds) if seconds is not None else self.estimate_tokens(text_vec, rng)
-        tokens = self.sample_tokens(text_vec, n, lambda shape: rng.random(shape), opts)
+        if cue is not None:
+            if seconds is not None:
+                raise AnyActError("give either a cue or seconds: with a cue, the cue's length sets the motion's")
+            tokens = self.sample_tokens_cue(text_vec, self.cue_features(cue), lambda shape: rng.random(shape), opts)
+        else:
+            n = self.tokens_for_seconds(seconds) if seconds is not None else self.estimate_tokens(text_vec, rng)
+            tokens = self.sample_tokens(text_vec, n, lambda shape: rng.random(shape), opts)
         return features_to_motion(self.decode(tokens), FPS)
 
 
@@ -148,8 +201,13 @@ def default_generator() -> BaseGenerator:
     return _default
 
 
-def generate(text: str | bytes | None = None, seconds: float | None = None, seed: int = 0, **sample_options) -> Motion:
-    """Text -> Motion (20 fps, canonical skeleton). ``text=None`` generates unconditionally (an
-    empty string is an error, so "no text" is never an accident); ``seconds=None`` lets the
-    length estimator choose. Same seed -> same motion (byte-identical BVH)."""
-    return default_generator().generate(text, seconds, seed, SampleOptions(**sample_options))
+def generate(text: str | bytes | None = None, seconds: float | None = None, seed: int = 0, cue=None,
+             **sample_options) -> Motion:
+    """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
+    text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
+    the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.Cue` or a path to a cue
+    ``.npz`` — its length sets the motion's. Same seed -> same motion (byte-identical BVH)."""
+    if cue is not None and not hasattr(cue, "joints"):
+        from .cue import Cue
+        cue = Cue.load(cue)
+    return default_generator().generate(text, seconds, seed, SampleOptions(**sample_options), cue=cue)

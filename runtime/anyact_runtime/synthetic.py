@@ -198,22 +198,38 @@ def procedural_figure(frames: int, fps: float = DEFAULT_FPS, *, rate_hz: float =
 
 
 def fit_camera(joints22: np.ndarray, size: Sequence[int] = DEFAULT_SIZE, *, yaw_deg: float = 0.0,
-               pitch_deg: float = 5.0, fov_deg: float = 50.0, fill: float = 0.85) -> Camera:
-    """A static camera from direction (``yaw_deg``, ``pitch_deg``) (see
-    :mod:`~anyact_runtime.projection`) that keeps every joint of every frame inside ``fill`` of
-    the image (horizontal field of view ``fov_deg``)."""
-    pts = np.asarray(joints22, dtype=np.float64).reshape(-1, 3)
-    lo, hi = pts.min(0), pts.max(0)
-    center = (lo + hi) / 2
-    radius = float(np.linalg.norm(pts - center, axis=1).max())
+               pitch_deg: float = 5.0, fov_deg: float = 50.0, fill: float = 0.85,
+               follow: bool = False) -> Camera:
+    """A camera from direction (``yaw_deg``, ``pitch_deg``) (see :mod:`~anyact_runtime.projection`)
+    with horizontal field of view ``fov_deg``.
+
+    ``follow=False``: static, every joint of every frame inside ``fill`` of the image.
+    ``follow=True``: the camera keeps its orientation and moves with the (smoothed) ``Hips``
+    trajectory, framed for the largest body extent about it (for mocap takes that travel).
+    The renderer's background is a fixed picture either way (a following camera therefore
+    films a subject on a treadmill in front of a backdrop)."""
+    j = np.asarray(joints22, dtype=np.float64)
     w, h = size
     focal = (w / 2) / math.tan(math.radians(fov_deg) / 2)
     half = fill * min(w, h) / 2 / focal
-    dist = radius / math.sin(math.atan(half)) + radius * 0.1
     yaw, pitch = math.radians(yaw_deg), math.radians(pitch_deg)
-    eye = center + dist * np.array([math.cos(pitch) * math.sin(yaw), math.sin(pitch),
-                                    math.cos(pitch) * math.cos(yaw)])
-    return look_at_camera(eye, center, 0.0, focal, size)
+    direction = np.array([math.cos(pitch) * math.sin(yaw), math.sin(pitch), math.cos(pitch) * math.cos(yaw)])
+    if follow:
+        hips = j[:, _J["Hips"]]
+        k = max(1, int(round(len(hips) / 10)))
+        kernel = np.ones(2 * k + 1) / (2 * k + 1)
+        padded = np.pad(hips, ((k, k), (0, 0)), mode="edge")
+        center = np.stack([np.convolve(padded[:, d], kernel, mode="valid") for d in range(3)], axis=1)
+        # aim at the middle of the body's height, not at the hips
+        mid = float(np.median((j[..., 1].max(1) + j[..., 1].min(1)) / 2 - hips[:, 1]))
+        center = center + np.array([0.0, mid, 0.0])
+        radius = float(np.linalg.norm(j - center[:, None], axis=-1).max())
+    else:
+        pts = j.reshape(-1, 3)
+        center = ((pts.min(0) + pts.max(0)) / 2)[None]
+        radius = float(np.linalg.norm(pts - center, axis=1).max())
+    dist = radius / math.sin(math.atan(half)) + radius * 0.1
+    return look_at_camera(center + dist * direction, center, 0.0, focal, (w, h))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -371,7 +387,8 @@ def render_clip(joints22: np.ndarray, path: str | Path, *, camera: Camera | None
     writer, out_path = open_writer(path, fps, (w, h))
     visible = np.zeros_like(in_frame)
     own = {name: {i + 1 for i, p in enumerate(_PARTS) if name in p.own} for name in CUE_JOINT_NAMES}
-    own["root"] = {_TORSO_ID}
+    # the pelvis centre is surrounded by the torso and the tops of the thighs
+    own["root"] = {_TORSO_ID} | {i + 1 for i, p in enumerate(_PARTS) if p.name.startswith("thigh")}
     try:
         for f in range(n):
             frame = background.copy()

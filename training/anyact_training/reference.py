@@ -29,7 +29,11 @@ def _sample(logits: torch.Tensor, k: int, temperature: float, noise: torch.Tenso
 @torch.no_grad()
 def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_vec: np.ndarray, n_tokens: int,
                      uniform, steps: int = 10, cond_scale: float = 4.0, keep_ratio: float = 0.1,
-                     temperature: float = 1.0, residual_temperature: float = 1.0) -> np.ndarray:
+                     temperature: float = 1.0, residual_temperature: float = 1.0,
+                     adapter=None, cue: np.ndarray | None = None, cue_scale: float = 2.0) -> np.ndarray:
+    """With `adapter` and `cue` (4N, 30): three rows u (no text, no cue), t (text), tc (text +
+    cue) and base-layer logits u + cond_scale (t - u) + cue_scale (tc - t); the residual layers
+    use text guidance only."""
     c = mask.c
     text = torch.from_numpy(np.asarray(text_vec, np.float32))[None].expand(2, -1)
     drop = torch.tensor([0.0, 1.0])
@@ -39,6 +43,23 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
     def guided(logits):
         return logits[1] + cond_scale * (logits[0] - logits[1])
 
+    if adapter is not None:
+        from .adapters import adapted_logits
+        text3 = text[:1].expand(3, -1)
+        drop3, cue_drop3 = torch.tensor([1.0, 0.0, 0.0]), torch.tensor([1.0, 1.0, 0.0])
+        cue3 = torch.from_numpy(np.asarray(cue, np.float32))[None].expand(3, -1, -1)
+        len3 = torch.full((3,), n_tokens, dtype=torch.long)
+
+        def mask_logits(ids):
+            x = ids[None].expand(3, -1)
+            res = adapter(mask.embed(x, text3, drop3), cue3, len3, cue_drop3)
+            lg = adapted_logits(mask, x, text3, drop3, len3, [res])
+            u, t, tc = lg[0], lg[1], lg[2]
+            return u + cond_scale * (t - u) + cue_scale * (tc - t)
+    else:
+        def mask_logits(ids):
+            return guided(mask(ids[None].expand(2, -1), text, drop, lengths))
+
     ids = torch.full((n_tokens,), c.mask_id, dtype=torch.long)
     scores = torch.zeros(n_tokens)
     # the schedule's integers are shared with the runtime: a float64 ulp between two linspace
@@ -47,7 +68,7 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
         ranks = scores.argsort(stable=True).argsort(stable=True)
         is_mask = ranks < n_mask
         ids = torch.where(is_mask, torch.full_like(ids, c.mask_id), ids)
-        logits = guided(mask(ids[None].expand(2, -1), text, drop, lengths))
+        logits = mask_logits(ids)
         pred = _sample(logits, k, temperature, _gumbel(uniform((n_tokens, c.num_codes))))
         conf = logits.softmax(-1).gather(-1, pred[:, None])[:, 0]
         ids = torch.where(is_mask, pred, ids)

@@ -1,0 +1,75 @@
+"""Export the frozen base masked transformer + the 2D local adapter as ONE graph.
+
+    python -m anyact_export.adapter --base runs/mask/best.pt --adapter runs/adapter2/best.pt --out models/condition
+
+Graph `mask_transformer_cue.onnx`: (tokens (B,N) int64, text (B,384), drop (B,), lengths (B,)
+int64, cue (B,4N,30) float32 = normalised 2D cue 10x2 + mask 10 per frame, cue_drop (B,)) ->
+logits (B,N,C). cue_drop = 1 switches the adapter off (the row is then the plain base), so the
+three guidance rows u / t / tc run batched in one session.run. One graph (base + adapter) was
+chosen over an adapter graph feeding per-layer residuals into the base graph: the latter has to
+move n_layers x (B, N+1, D) tensors between two sessions per step for no saving.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+
+from anyact_training.adapters import Adapter, adapted_logits
+
+from .generator import _export
+
+
+class CueMaskGraph(nn.Module):
+    def __init__(self, base, adapter: Adapter):
+        super().__init__()
+        self.base, self.adapter = base.eval(), adapter.eval()
+
+    def forward(self, tokens, text, drop, lengths, cue, cue_drop):
+        res = self.adapter(self.base.embed(tokens, text, drop), cue, lengths, cue_drop)
+        return adapted_logits(self.base, tokens, text, drop, lengths, [res])
+
+
+def export_cue_graph(out: Path, base, adapter: Adapter, card: dict | None = None) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    c = base.c
+    g = torch.Generator().manual_seed(0)
+    b, n = 3, 7
+    args = (torch.randint(0, c.num_codes, (b, n), generator=g), torch.randn(b, c.text_dim, generator=g),
+            torch.tensor([1.0, 0.0, 0.0]), torch.full((b,), n, dtype=torch.long),
+            torch.randn(b, 4 * n, 30, generator=g), torch.tensor([1.0, 1.0, 0.0]))
+    bn = {0: "batch", 1: "tokens"}
+    path = out / "mask_transformer_cue.onnx"
+    _export(CueMaskGraph(base, adapter), args, path, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
+            {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
+             "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
+    card = dict(card or {})
+    card["graph"] = {"file": path.name, "bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    card["cue_channels"] = "per frame: 10 x (x, y) normalised cue joints (order of CUE_JOINT_NAMES), then 10 mask flags"
+    (out / "condition.json").write_text(json.dumps(card, indent=1))
+    return card
+
+
+def main(argv=None) -> int:
+    from anyact_training.train_adapters import AdapterBundle, load_base
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", type=Path, default=Path("runs/mask/best.pt"))
+    ap.add_argument("--adapter", type=Path, default=Path("runs/adapter2/best.pt"))
+    ap.add_argument("--out", type=Path, default=Path("models/condition"))
+    args = ap.parse_args(argv)
+    base = load_base(args.base)
+    st = torch.load(args.adapter, map_location="cpu", weights_only=False)
+    bundle = AdapterBundle(base, 2, st["config"]["ablation"])
+    bundle.load_state_dict(st["model"])
+    card = {"name": "AnyAct 2D local adapter (2D-LA) on the frozen base", "command": "make export-condition",
+            "training": {"steps": st["step"], "val": st["eval"], "config": st["config"]}}
+    print(json.dumps(export_cue_graph(args.out, base, bundle.local, card), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
