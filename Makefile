@@ -70,3 +70,30 @@ eval-base: $(VENV)/.full data runs/evaluator/best.pt
 
 bench: $(VENV)/.full
 	$(PY) -m anyact_export.bench
+
+# ---- motion condition learning (issue 4) ------------------------------------------------
+.PHONY: condition-data train-adapter1 train-adapter2 train-ablations export-condition eval
+
+condition-data: $(VENV)/.full data
+	$(PY) -m anyact_training.condition_data --data $(DATA)/processed --out $(DATA)/condition
+
+train-adapter1: $(VENV)/.full
+	$(PY) -m anyact_training.train_adapters --stage 1
+
+train-adapter2: $(VENV)/.full
+	$(PY) -m anyact_training.train_adapters --stage 2
+
+# (c) no L_3D and (f) 3D-GA frozen reuse stage 1; (d) no 3D-GA and (e) no L_O retrain it.
+train-ablations: $(VENV)/.full
+	$(PY) -m anyact_training.train_adapters --stage 2 --ablation no_l3d
+	$(PY) -m anyact_training.train_adapters --stage 2 --ablation ga_frozen
+	$(PY) -m anyact_training.train_adapters --stage 1 --ablation no_ga
+	$(PY) -m anyact_training.train_adapters --stage 2 --ablation no_ga
+	$(PY) -m anyact_training.train_adapters --stage 1 --ablation no_lo
+	$(PY) -m anyact_training.train_adapters --stage 2 --ablation no_lo
+
+export-condition: $(VENV)/.full
+	$(PY) -m anyact_export.adapter --base runs/mask/best.pt --adapter runs/adapter2/best.pt --out models/condition
+
+eval: $(VENV)/.full data
+	$(PY) -m anyact_training.eval_condition --takes 100 --out results/condition.md

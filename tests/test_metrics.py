@@ -408,3 +408,14 @@ def test_runtime_metrics_do_not_import_torch():
     code = "import sys, anyact_runtime.metrics; assert 'torch' not in sys.modules, 'torch imported'"
     env = {"PYTHONPATH": str(RUNTIME)}
     subprocess.run([sys.executable, "-c", code], check=True, env=env)
+
+
+def test_dominant_frequency_known_answer():
+    fps = 20.0
+    t = np.arange(200) / fps
+    sig = np.stack([np.sin(2 * np.pi * 1.5 * t), 0.3 * np.cos(2 * np.pi * 1.5 * t + 1)], 1)
+    assert M.dominant_frequency(sig, fps) == pytest.approx(1.5, abs=0.03)
+    noisy = sig + 0.2 * np.random.default_rng(0).normal(size=sig.shape)
+    assert M.dominant_frequency(noisy, fps) == pytest.approx(1.5, abs=0.05)
+    with pytest.raises(ValueError, match="too short"):
+        M.dominant_frequency(sig[:20], fps)

@@ -86,11 +86,11 @@ def cmd_generate(args) -> dict:
     text = None if args.unconditional else args.text
     if text is None and not args.unconditional:
         raise AnyActError("give --text \"...\" (or --unconditional to generate without text)")
-    motion = generate(text=text, seconds=args.seconds, seed=args.seed, steps=args.steps, cond_scale=args.cond_scale,
-                      temperature=args.temperature)
+    motion = generate(text=text, seconds=args.seconds, seed=args.seed, cue=args.cue, steps=args.steps,
+                      cond_scale=args.cond_scale, cue_scale=args.cue_scale, temperature=args.temperature)
     motion.save_bvh(args.output)
     return {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
-            "text": text, "seed": args.seed}
+            "text": text, "seed": args.seed, "cue": args.cue}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -103,7 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seconds", type=float, default=None, help="length in seconds (default: estimated from the text; max 10)")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--steps", type=int, default=10, help="masked decoding steps")
+    g.add_argument("--cue", default=None, help="a cue .npz (from `anyact cue` or your own): the motion reenacts it; its length sets the motion's")
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
+    g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue)")
     g.add_argument("--temperature", type=float, default=1.0)
     g.add_argument("-o", "--output", required=True, help="output .bvh")
     g.set_defaults(func=cmd_generate)

@@ -488,3 +488,28 @@ def compute_metrics(
     out["jd_min"] = value
     out["jd_min_view"] = view
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# Rhythm
+# --------------------------------------------------------------------------------------------
+
+def dominant_frequency(signal: np.ndarray, fps: float, min_hz: float = 0.3, max_hz: float = 5.0) -> float:
+    """Dominant frequency (Hz) of a motion signal ``(F, K)`` (e.g. normalised 2D joint tracks
+    flattened per frame): the mean-removed, Hann-windowed power spectra of the K channels are
+    summed and the peak in ``[min_hz, max_hz]`` is returned (zero-padded to >= 1024 bins for
+    resolution). Raises ValueError if the signal is shorter than two periods of ``min_hz``."""
+    x = np.asarray(signal, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    fps = _check_fps(fps)
+    if x.ndim != 2 or not np.isfinite(x).all():
+        raise ValueError(f"signal must be a finite (F, K) array, got shape {x.shape}")
+    if x.shape[0] < 2 * fps / min_hz:
+        raise ValueError(f"signal of {x.shape[0]} frames is too short for {min_hz} Hz at {fps} fps")
+    x = (x - x.mean(0)) * np.hanning(x.shape[0])[:, None]
+    n = max(1024, 1 << int(np.ceil(np.log2(x.shape[0]))))
+    power = (np.abs(np.fft.rfft(x, n=n, axis=0)) ** 2).sum(1)
+    freqs = np.fft.rfftfreq(n, 1.0 / fps)
+    band = (freqs >= min_hz) & (freqs <= max_hz)
+    return float(freqs[band][np.argmax(power[band])])

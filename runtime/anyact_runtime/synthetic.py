@@ -12,9 +12,10 @@ and drawn as a simple articulated figure:
   cylinder shading baked in) **attached to the part**: the texture is warped with the affine map
   fixed by the part's projected end points, so the pattern moves with the limb and optical flow
   has something real to follow;
-* parts are painted far to near (mean camera depth), on a static textured background, optionally
-  under static textured foreground **occluders** (polygons in image pixels), plus sensor noise; the clip is written with ``cv2.VideoWriter`` (``mp4v`` in .mp4, falling back to ``MJPG``
-  in .avi).
+* parts are painted far to near (mean camera depth; distal parts of a chain win ties at the
+  joint between them), on a static textured background, optionally under static textured
+  foreground **occluders** (polygons in image pixels), plus sensor noise; the clip is written
+  with ``cv2.VideoWriter`` (``mp4v`` in .mp4, falling back to ``MJPG`` in .avi).
 
 Ground truth (:class:`SyntheticClip`): the projected 10 cue joints per frame in the
 :class:`~anyact_runtime.cue.Cue` convention (pixels, x right, y down, continuous coordinates:
@@ -135,16 +136,17 @@ def procedural_figure(frames: int, fps: float = DEFAULT_FPS, *, rate_hz: float =
     Returns ``(frames, 22, 3)`` world joints (metres, y up, facing +z, left = +x) on the
     canonical skeleton: arms swing in the frontal plane from hanging to ``arm_max_deg`` above
     (the right arm lags a little, elbows bend), legs open and close, hips bob, the body sways
-    ``sway_m`` sideways and turns ``yaw_deg`` about the vertical. ``rate_hz`` jacks per second.
-    ``seed`` shifts the phases. Deterministic.
+    ``sway_m`` sideways and turns ``yaw_deg`` about the vertical. ``rate_hz`` jacks per second;
+    frame 0 is at rest with the arms down. ``seed`` shifts the phases of sway and lean.
+    Deterministic.
     """
     if frames < 1 or not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"need frames >= 1 and fps > 0, got {frames}, {fps}")
     rng = np.random.default_rng(seed)
-    ph0, ph1, ph2 = rng.uniform(0, 2 * np.pi, size=3)
+    ph1, ph2 = rng.uniform(0, 2 * np.pi, size=2)
     t = np.arange(frames) / fps
     w = 2 * np.pi * rate_hz
-    p = 0.5 - 0.5 * np.cos(w * t + 0.0 * ph0)              # 0 closed .. 1 open
+    p = 0.5 - 0.5 * np.cos(w * t)                          # 0 closed .. 1 open
     p_r = 0.5 - 0.5 * np.cos(w * t - 0.35)                 # right arm lags
     out = np.zeros((frames, NUM_JOINTS, 3))
 
@@ -228,7 +230,8 @@ def fit_camera(joints22: np.ndarray, size: Sequence[int] = DEFAULT_SIZE, *, yaw_
         pts = j.reshape(-1, 3)
         center = ((pts.min(0) + pts.max(0)) / 2)[None]
         radius = float(np.linalg.norm(pts - center, axis=1).max())
-    dist = radius / math.sin(math.atan(half)) + radius * 0.1
+    radius += 0.2  # the head above the Head joint, limb thickness
+    dist = radius / math.sin(math.atan(half))
     return look_at_camera(center + dist * direction, center, 0.0, focal, (w, h))
 
 
@@ -328,7 +331,8 @@ def render_clip(joints22: np.ndarray, path: str | Path, *, camera: Camera | None
     ``fps``: frame rate of the written clip (one joints frame per video frame); ``size``:
     (width, height); ``occluders``: static foreground polygons ``(K, 2)`` in image pixels
     (continuous coordinates) drawn over the figure with their own texture; ``noise_sigma``:
-    sensor noise (grey levels; i.i.d. uniform integers of about this standard deviation); ``thickness`` scales every limb radius; ``seed`` fixes
+    sensor noise (grey levels; i.i.d. uniform integers of about this standard deviation);
+    ``thickness`` scales every limb radius; ``seed`` fixes
     textures and noise. Returns the :class:`SyntheticClip` (the written path may differ in its
     suffix if the mp4v codec is not available, see :func:`open_writer`).
     """
@@ -422,9 +426,8 @@ def render_clip(joints22: np.ndarray, path: str | Path, *, camera: Camera | None
                 rb = camera.focal * part.rb * thickness / db
                 hull = _capsule_hull(a, b, ra, rb)
                 axis = b - a
-                nrm = np.array([-axis[1], axis[0]]) / max(float(np.linalg.norm(axis)), 1e-6)
-                if np.linalg.norm(axis) < 1e-6:
-                    nrm = np.array([0.0, 1.0])
+                length_px = float(np.linalg.norm(axis))
+                nrm = np.array([-axis[1], axis[0]]) / length_px if length_px > 1e-6 else np.array([0.0, 1.0])
                 tex = textures[i]
                 th = tex.shape[0]
                 r_m = max(part.ra, part.rb) * thickness

@@ -19,7 +19,7 @@ Algorithm (:func:`track_keypoints`)
   whose patch matches the old one best (mean absolute difference) wins.
 * **Lost** (checked every step): LK failure (status 0, including too little texture:
   ``min_eig_threshold``); **forward-backward** error above ``fb_threshold`` px (the point is
-  tracked back to ``t``, both ways, and must return to within 1 px of where it was); within
+  tracked back to ``t``, both ways, and must return to within ``fb_threshold``, 1 px); within
   ``border`` px of the image edge (**points that leave the frame**); **appearance**: the best
   normalised cross-correlation of the 15 px patch with the keyframe's patch (searched over
   rotations in 15 degree steps and shifts of +-2 px, so limbs may turn) below
@@ -89,7 +89,7 @@ class TrackerParams:
     max_short_side: int | None = 480  # downscale frames whose shorter side is larger (None: never)
     ncc_patch: int = 15           # side of the appearance patch (odd)
     ncc_search: int = 2           # the appearance test searches shifts of up to this many px
-    ncc_threshold: float | None = 0.6   # lost below this best NCC with the keyframe (None: no test)
+    ncc_threshold: float | None = 0.5   # lost below this best NCC with the keyframe (None: no test)
     ncc_drop: float | None = 0.2  # lost if NCC falls this far below its running average in one step
     disagreement: float = 8.0     # forward/backward tracks farther apart: the nearer keyframe wins
     buffer_mb: float = 256.0      # RAM for the backward pass' frames; beyond it a temp file

@@ -88,7 +88,7 @@ def train_loop(*, out: Path, model: torch.nn.Module, opt: torch.optim.Optimizer,
         step += 1
         if step % log_every == 0:
             rec = {"step": step, "lr": opt.param_groups[0]["lr"], "s_per_step": (time.time() - t0) / log_every,
-                   **{k: float(v) for k, v in res.items()}}
+                   **{k: float(v.detach() if hasattr(v, "detach") else v) for k, v in res.items()}}
             print(json.dumps(rec), flush=True); log.write(json.dumps(rec) + "\n"); log.flush()
             t0 = time.time()
         if step % eval_every == 0 or step == steps:

@@ -1,0 +1,248 @@
+"""Path A tracker (runtime/anyact_runtime/tracking.py) on synthetic clips with known joints, plus a
+smoke test on a real clip of a dog.
+
+The synthetic scene (rendered once, 3 s at 30 fps, 854x480): a textured figure doing jumping
+jacks (built procedurally, no mocap needed) slides to its left (image right); its left wrist
+swings out of the right edge of the image after frame 60; its right wrist passes behind a
+static textured banner hanging at the top of the image (twice) and comes out again.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from anyact_runtime.cue import Cue  # noqa: E402
+from anyact_runtime.keypoints import Keyframe, KeypointError  # noqa: E402
+from anyact_runtime.motion import Motion  # noqa: E402
+from anyact_runtime.projection import look_at_camera, project  # noqa: E402
+from anyact_runtime.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
+from anyact_runtime.synthetic import fit_camera, procedural_figure, render_clip, render_motion  # noqa: E402
+from anyact_runtime.tracking import TrackerParams, TrackStats, _combine, track_keypoints  # noqa: E402
+from anyact_runtime.video import VideoError  # noqa: E402
+from tests.conftest import SHARED  # noqa: E402
+
+cv2.setNumThreads(1)
+FPS, FRAMES, SIZE = 30.0, 90, (854, 480)
+J = {name: i for i, name in enumerate(CUE_JOINT_NAMES)}
+DOG = SHARED / "data" / "videos" / "dlclive_dog_clip.avi"
+
+
+def scene_joints() -> np.ndarray:
+    joints = procedural_figure(FRAMES, FPS, sway_m=0.1)
+    joints[..., 0] += 0.45 * (np.arange(FRAMES) / FPS)[:, None]  # slides 1.35 m to its left
+    return joints
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    cam = look_at_camera(np.array([-0.35, 1.0, 3.4]), np.array([-0.35, 0.95, 0.0]), 0.0, 700.0, SIZE)
+    banner = np.array([[440, 0], [515, 0], [515, 110], [440, 110]], float)
+    clip = render_clip(scene_joints(), tmp_path_factory.mktemp("track") / "jacks.mp4", camera=cam,
+                       fps=FPS, occluders=[banner], seed=3)
+    # the scene is what the tests below rely on
+    assert clip.num_frames == FRAMES and clip.size == SIZE
+    assert not (clip.visible & ~clip.in_frame).any()
+    assert clip.visible[0].all()
+    assert clip.in_frame[:61, J["l_wrist"]].all() and (~clip.in_frame[61:, J["l_wrist"]]).sum() >= 4
+    hidden = np.flatnonzero(~clip.visible[:, J["r_wrist"]])
+    assert len(hidden) >= 5 and hidden[0] > 10 and hidden[-1] < 50  # hidden by the banner ...
+    assert clip.visible[hidden[-1] + 1:, J["r_wrist"]].all()         # ... and seen again
+    return clip
+
+
+def keyframes(clip, frames) -> list[Keyframe]:
+    return [Keyframe(f, {n: clip.point(f, n) for n in CUE_JOINT_NAMES if clip.visible[f, J[n]]})
+            for f in frames]
+
+
+def errors(cue: Cue, clip) -> np.ndarray:
+    return np.linalg.norm(cue.joints - clip.joints[: cue.num_frames], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def tracked_2kf(scene):
+    return track_keypoints(scene.path, keyframes(scene, [0, 60]), return_stats=True)
+
+
+@pytest.fixture(scope="module")
+def tracked_1kf(scene):
+    return track_keypoints(scene.path, keyframes(scene, [0]), return_stats=True)
+
+
+# ---- accuracy ---------------------------------------------------------------------------------
+
+def test_accuracy_on_valid_points(scene, tracked_2kf):
+    cue, stats = tracked_2kf
+    assert isinstance(cue, Cue) and isinstance(stats, TrackStats)
+    assert cue.num_frames == FRAMES and cue.fps == FPS and cue.size == SIZE
+    err = errors(cue, scene)[cue.mask]
+    median, within5 = float(np.median(err)), float((err < 5).mean())
+    print(f"\nsynthetic 2 keyframes: median {median:.2f} px, mean {err.mean():.2f} px, "
+          f"{100 * within5:.1f}% within 5 px, max {err.max():.1f} px, "
+          f"{100 * cue.mask[scene.visible].mean():.1f}% of visible joints valid, {stats.fps:.0f} fps")
+    assert median < 1.5
+    assert within5 >= 0.9
+    assert err.max() < 15.0          # no point is carried far away from the truth
+    # and it does not get there by masking everything: most visible joints are tracked
+    assert cue.mask[scene.visible].mean() >= 0.85
+    for name in ("root", "head", "l_knee", "l_ankle", "r_knee", "r_ankle", "l_elbow"):
+        assert cue.mask[:, J[name]].mean() >= 0.9, name
+    assert stats.given == CUE_JOINT_NAMES and stats.keyframes == 2 and stats.buffer == "memory"
+    assert stats.valid_share["root"] == pytest.approx(cue.mask[:, 0].mean())
+
+
+def test_keyframes_are_output_exactly(scene, tracked_2kf):
+    cue, _ = tracked_2kf
+    for f in (0, 60):
+        for n in CUE_JOINT_NAMES:
+            if scene.visible[f, J[n]]:
+                assert cue.mask[f, J[n]]
+                np.testing.assert_allclose(cue.joints[f, J[n]], scene.point(f, n), atol=1e-4)
+
+
+# ---- occlusion and leaving the frame: masked, never fabricated ---------------------------------
+
+def test_out_of_frame_and_occluded_points_are_masked(scene, tracked_1kf, tracked_2kf):
+    for cue, _ in (tracked_1kf, tracked_2kf):
+        assert not (cue.mask & ~scene.in_frame).any()          # never outside the image
+        assert (cue.mask & ~scene.visible).sum() <= 2          # hardly ever while hidden
+        assert errors(cue, scene)[cue.mask].max() < 15.0
+
+
+def test_lost_points_stay_masked_until_a_keyframe(scene, tracked_1kf, tracked_2kf):
+    cue1, stats1 = tracked_1kf
+    cue2, _ = tracked_2kf
+    wrist = J["r_wrist"]
+    hidden = np.flatnonzero(~scene.visible[:, wrist])
+    # the right wrist goes behind the banner: with the single keyframe it is lost from then on,
+    # although it comes out again
+    assert cue1.mask[:hidden[0] - 3, wrist].all()
+    assert not cue1.mask[hidden[0]:, wrist].any()
+    assert stats1.lost["r_wrist"] >= 1
+    # the keyframe at 60 re-anchors it, and its backward track recovers the frames back to the
+    # end of the occlusion
+    back = cue2.mask[hidden[-1] + 1:61, wrist]
+    assert len(back) >= 10 and back[2:].all()
+    assert errors(cue2, scene)[hidden[-1] + 1:61, wrist][back].max() < 5.0
+    # the left wrist leaves the image after the last keyframe: tracked until then, masked after
+    gone = int(np.flatnonzero(~scene.in_frame[:, J["l_wrist"]])[0])
+    assert cue2.mask[60:gone - 3, J["l_wrist"]].all()
+    assert not cue2.mask[gone:, J["l_wrist"]].any()
+
+
+def test_the_appearance_test_is_what_stops_drift_onto_the_banner(scene, tracked_2kf):
+    """Without it, LK follows the right wrist onto the banner (valid while hidden, far off):
+    the checks above are not passed by accident."""
+    off = TrackerParams(ncc_threshold=None, ncc_drop=None)
+    cue = track_keypoints(scene.path, keyframes(scene, [0, 60]), params=off)
+    assert (cue.mask & ~scene.visible).sum() > 2 or errors(cue, scene)[cue.mask].max() >= 15.0
+    assert (tracked_2kf[0].mask & ~scene.visible).sum() <= 2
+
+
+# ---- stride, off-grid keyframes, downscaling, the disk buffer ---------------------------------
+
+def test_stride_and_off_grid_keyframe(scene):
+    cue, stats = track_keypoints(scene.path, keyframes(scene, [0, 61]), stride=2, return_stats=True)
+    assert cue.fps == FPS / 2 and cue.num_frames == FRAMES // 2 and stats.num_frames == FRAMES // 2
+    err = np.linalg.norm(cue.joints - scene.joints[::2], axis=-1)
+    assert not (cue.mask & ~scene.in_frame[::2]).any()
+    assert float(np.median(err[cue.mask])) < 1.5
+    assert cue.mask[30:32, J["root"]].all()        # frames 60 and 62, next to the keyframe at 61
+    assert err[30:32, J["root"]].max() < 2.0
+
+
+def test_disk_buffer_gives_the_same_cue(scene, tracked_2kf):
+    cue, stats = track_keypoints(scene.path, keyframes(scene, [0, 60]), params=TrackerParams(buffer_mb=0),
+                                 return_stats=True)
+    assert stats.buffer == "disk"
+    np.testing.assert_array_equal(cue.mask, tracked_2kf[0].mask)
+    np.testing.assert_array_equal(cue.joints, tracked_2kf[0].joints)
+
+
+def test_downscaled_tracking_maps_back_to_original_pixels(tmp_path):
+    joints = procedural_figure(20, FPS)
+    cam = look_at_camera(np.array([0.0, 1.0, 3.6]), np.array([0.0, 0.95, 0.0]), 0.0, 1000.0, (1280, 720))
+    clip = render_clip(joints, tmp_path / "hd.mp4", camera=cam, size=(1280, 720), fps=FPS)
+    cue, stats = track_keypoints(clip.path, keyframes(clip, [0]), return_stats=True)
+    assert stats.scale == pytest.approx(480 / 720, abs=1e-3)   # tracked at 853x480
+    assert cue.size == (1280, 720)
+    err = errors(cue, clip)[cue.mask]
+    assert cue.mask[:, J["root"]].all() and float(np.median(err)) < 2.0
+
+
+def test_blending_weights_and_disagreement():
+    frames = [0, 5, 10]
+    kfs = [Keyframe(0, {"root": (0.5, 0.5)}), Keyframe(10, {"root": (10.5, 0.5)})]
+    fwd = np.zeros((3, 10, 2)); bwd = np.zeros((3, 10, 2))  # noqa: E702
+    fwd_ok = np.zeros((3, 10), bool); bwd_ok = np.zeros((3, 10), bool)  # noqa: E702
+    fwd[:, 0] = [[0, 0], [2, 0], [4, 0]]; bwd[:, 0] = [[6, 0], [6, 0], [10, 0]]  # noqa: E702
+    fwd_ok[:, 0] = bwd_ok[:, 0] = True
+    out, mask = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    assert mask[:, 0].all() and not mask[:, 1:].any()
+    assert out[0, 0].tolist() == [0.5, 0.5] and out[2, 0].tolist() == [10.5, 0.5]  # keyframes exact
+    assert out[1, 0, 0] == pytest.approx(0.5 * 2 + 0.5 * 6 + 0.5)                   # halfway: 50/50
+    bwd[1, 0] = [12, 0]                                                             # 10 px apart
+    out, _ = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    assert out[1, 0, 0] == pytest.approx(2.5)   # tie in distance: the forward track alone
+    bwd_ok[1, 0] = False
+    out, mask = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    assert mask[1, 0] and out[1, 0, 0] == pytest.approx(2.5)
+    fwd_ok[1, 0] = False
+    _, mask = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    assert not mask[1, 0]                       # neither track: masked, not interpolated
+
+
+def test_render_mocap_take(raw_takes, tmp_path):
+    """The synthetic renderer also films a mocap take (ground truth = the pinhole projection)."""
+    motion = Motion.load_bvh(raw_takes["dataset-2_walk_normal_001.bvh"]).slice(0, 24)
+    joints = motion.resample(FPS).joints()
+    cam = fit_camera(joints, SIZE, yaw_deg=30.0, follow=True)
+    clip = render_motion(motion, tmp_path / "take.mp4", fps=FPS, camera=cam)
+    assert clip.joints.shape == (joints.shape[0], 10, 2) and clip.path.exists()
+    uv, _ = project(joints[:, list(CUE_JOINT_INDICES)], cam)
+    np.testing.assert_allclose(clip.joints, uv, atol=1e-3)
+    assert clip.in_frame.all() and not (clip.visible & ~clip.in_frame).any()
+    assert clip.visible.mean() > 0.6   # side view: some joints hidden by the body
+    cue = track_keypoints(clip.path, keyframes(clip, [0]))
+    assert float(np.median(errors(cue, clip)[cue.mask])) < 1.5
+
+
+# ---- errors -----------------------------------------------------------------------------------
+
+def test_bad_keypoints_and_stride(scene):
+    with pytest.raises(KeypointError, match="outside the frame"):
+        track_keypoints(scene.path, [Keyframe(0, {"root": (900.0, 10.0)})])
+    with pytest.raises(KeypointError, match="out of range"):
+        track_keypoints(scene.path, {"frame": FRAMES, "points": {"root": [10, 10]}})
+    with pytest.raises(VideoError, match="stride must be a positive integer"):
+        track_keypoints(scene.path, keyframes(scene, [0]), stride=0)
+    with pytest.raises(TypeError):
+        track_keypoints(scene.path, [("root", 1, 2)])
+
+
+# ---- a real clip ------------------------------------------------------------------------------
+
+@pytest.mark.skipif(not DOG.exists(), reason="shared clips absent")
+def test_real_dog_clip_smoke():
+    # Points placed by hand on frame 0 (the dog faces right): rump, head, a front leg (as the
+    # right arm) and a hind leg (as the right leg).
+    points = {"root": [112, 205], "head": [220, 230], "r_elbow": [148, 280], "r_wrist": [156, 320],
+              "r_knee": [116, 262], "r_ankle": [121, 294]}
+    cue, stats = track_keypoints(DOG, {"frame": 0, "points": points}, return_stats=True)
+    assert isinstance(cue, Cue)
+    assert cue.num_frames == 296 and cue.fps == 30.0 and cue.size == (350, 370)
+    assert cue.mask[0].sum() == 6 and not cue.mask[:, [2, 3, 6, 7]].any()
+    np.testing.assert_allclose(cue.joints[0, J["head"]], [220, 230])
+    valid = cue.joints[cue.mask]
+    assert ((valid >= 0) & (valid <= [350, 370])).all()
+    assert stats.valid_share["root"] > 0.3                   # the rump is followed for a while
+    assert (np.diff(cue.mask[:, J["root"]].astype(int)) <= 0).all()  # once lost, stays lost
+    steps = np.linalg.norm(np.diff(cue.joints[:, 0], axis=0), axis=1)[cue.mask[1:, 0] & cue.mask[:-1, 0]]
+    assert steps.max() < 40                                  # no jumps
+    strided = track_keypoints(DOG, {"frame": 0, "points": points}, stride=3)
+    assert strided.num_frames == 99 and strided.fps == 10.0 and strided.mask[0].sum() == 6
