@@ -104,6 +104,10 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--data", type=Path, default=Path("data/processed"))
     ap.add_argument("--out", type=Path, default=Path("models/base"))
+    ap.add_argument("--residual-layers", type=int, default=0,
+                    help="residual layers the runtime samples by default (0: base layer only; see "
+                         "`python -m anyact_training.evaluator residual-check`)")
+    ap.add_argument("--note", default="", help="free text for the card (e.g. measured numbers)")
     args = ap.parse_args(argv)
     tok, st_tok = _load(args.runs / "tokenizer" / "best.pt", lambda cfg: RVQVAE(TokenizerConfig(**cfg["tokenizer"])))
     tcfg = lambda cfg: TransformerConfig(**cfg["transformer"])  # noqa: E731
@@ -122,6 +126,9 @@ def main(argv=None) -> int:
         "data": "Bandai Namco Research Motion Dataset 1+2 (CC BY-NC 4.0), `make data` train split; non-commercial use",
         "training": {name: {"steps": st["step"], "val": st["eval"], "args": st["config"].get("args")}
                      for name, st in (("tokenizer", st_tok), ("mask", st_mask), ("residual", st_res), ("length", st_len))},
+        "sampling": {"residual_layers": args.residual_layers, "steps": 10, "cond_scale": 4.0, "keep_ratio": 0.1,
+                     "temperature": 1.0},
+        "note": args.note,
     }
     card = export_models(args.out, tok, mask, res, length, stats["mean"], stats["std"], card)
     print(json.dumps({k: v for k, v in card.items() if k != "config"}, indent=1))

@@ -38,6 +38,7 @@ class SampleOptions:
     temperature: float = 1.0
     residual_temperature: float = 1.0
     cue_scale: float = 2.0
+    residual_layers: int | None = None  # None: the model card's default
 
     def validate(self) -> None:
         if not (isinstance(self.steps, (int, np.integer)) and 1 <= self.steps <= 100):
@@ -50,6 +51,9 @@ class SampleOptions:
             raise AnyActError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
         if self.temperature <= 0 or self.residual_temperature <= 0:
             raise AnyActError("temperatures must be > 0")
+        if self.residual_layers is not None and not (isinstance(self.residual_layers, (int, np.integer))
+                                                     and 0 <= self.residual_layers <= 5):
+            raise AnyActError(f"residual_layers must be an integer in 0..5, got {self.residual_layers!r}")
 
 
 class BaseGenerator:
@@ -71,6 +75,7 @@ class BaseGenerator:
         self.max_tokens = int(cfg["max_tokens"])
         self.downsample = int(cfg["downsample"])
         self.mask_id = self.num_codes
+        self.default_residual_layers = int(self.card.get("sampling", {}).get("residual_layers", self.num_quantizers - 1))
         self.mask = session(self.dir / "mask_transformer.onnx")
         self.residual = session(self.dir / "residual_transformer.onnx")
         self.decoder = session(self.dir / "decoder.onnx")
@@ -140,8 +145,14 @@ class BaseGenerator:
         drops = np.array([0.0, 1.0], np.float32)  # [text, nothing]
         base = masked_decode(lambda ids: guide(self.mask_logits(ids, text_vec, drops), opts.cond_scale),
                              n_tokens, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
+        return self._residual(base, text_vec, uniform, opts)
+
+    def _residual(self, base: np.ndarray, text_vec: np.ndarray, uniform, opts: SampleOptions) -> np.ndarray:
+        drops = np.array([0.0, 1.0], np.float32)
+        layers = self.default_residual_layers if opts.residual_layers is None else opts.residual_layers
         return residual_decode(lambda t, q: guide(self.residual_logits(t, q, text_vec, drops), opts.cond_scale),
-                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio, opts.residual_temperature)
+                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio,
+                               opts.residual_temperature, min(layers, self.num_quantizers - 1))
 
     def sample_tokens_cue(self, text_vec: np.ndarray, cue_feat: np.ndarray, uniform, opts: SampleOptions) -> np.ndarray:
         """Two-scale guidance on the base layer: u + cond_scale (t - u) + cue_scale (tc - t);
@@ -155,8 +166,14 @@ class BaseGenerator:
 
         base = masked_decode(logits, n, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
         drops = np.array([0.0, 1.0], np.float32)
+        return self._residual(base, text_vec, uniform, opts)
+
+    def _residual(self, base: np.ndarray, text_vec: np.ndarray, uniform, opts: SampleOptions) -> np.ndarray:
+        drops = np.array([0.0, 1.0], np.float32)
+        layers = self.default_residual_layers if opts.residual_layers is None else opts.residual_layers
         return residual_decode(lambda t, q: guide(self.residual_logits(t, q, text_vec, drops), opts.cond_scale),
-                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio, opts.residual_temperature)
+                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio,
+                               opts.residual_temperature, min(layers, self.num_quantizers - 1))
 
     def cue_features(self, cue) -> np.ndarray:
         """A Cue -> the model's (4N, 30) input: normalised at 20 fps, cropped to whole tokens."""

@@ -78,13 +78,19 @@ def masked_decode(logits_fn: Callable[[np.ndarray], np.ndarray], n_tokens: int, 
 
 
 def residual_decode(logits_fn: Callable[[np.ndarray, int], np.ndarray], base: np.ndarray, num_quantizers: int,
-                    num_codes: int, uniform: UniformFn, keep_ratio: float = 0.1, temperature: float = 1.0) -> np.ndarray:
-    """All layers (N, Q): layer q = 1..Q-1 sampled from `logits_fn(tokens (N, Q), q) -> (N, C)`."""
+                    num_codes: int, uniform: UniformFn, keep_ratio: float = 0.1, temperature: float = 1.0,
+                    layers: int | None = None) -> np.ndarray:
+    """All layers (N, Q): layers q = 1..`layers` (default Q-1) sampled from
+    `logits_fn(tokens (N, Q), q) -> (N, C)`; layers above are -1 ("not used": the decoder, trained
+    with quantiser dropout, decodes from the layers present)."""
     n = base.shape[0]
-    tokens = np.zeros((n, num_quantizers), dtype=np.int64)
+    layers = num_quantizers - 1 if layers is None else layers
+    if not 0 <= layers <= num_quantizers - 1:
+        raise ValueError(f"residual layers must be in 0..{num_quantizers - 1}, got {layers}")
+    tokens = np.full((n, num_quantizers), -1, dtype=np.int64)
     tokens[:, 0] = base
     k = topk_keep(num_codes, keep_ratio)
-    for q in range(1, num_quantizers):
+    for q in range(1, layers + 1):
         logits = logits_fn(tokens, q)
         tokens[:, q] = filtered_sample(logits, k, temperature, gumbel(uniform((n, num_codes))))
     return tokens

@@ -161,6 +161,65 @@ def eval_base(args) -> int:
     return 0
 
 
+def residual_check(args) -> int:
+    """How much do the residual layers help? Val takes (every 3rd, <= 200 frames): encode with
+    the tokenizer, keep the true base layer, then decode with (i) the base layer only, (ii) the
+    residual transformer's greedy layers, (iii) its sampled layers (top 10%, temperature 1),
+    (iv) all true layers. Prints root-aligned MPJPE (mm) of the FK joints for each."""
+    from anyact_runtime.features import features_to_motion
+
+    from .generator import ResidualTransformer, TransformerConfig
+    from .tokens import load_tokenizer
+
+    torch.set_num_threads(args.threads)
+    tok = load_tokenizer(args.runs / "tokenizer" / "best.pt")
+    st = torch.load(args.runs / "residual" / "best.pt", map_location="cpu", weights_only=False)
+    res = ResidualTransformer(TransformerConfig(**st["config"]["transformer"]))
+    res.load_state_dict(st["model"])
+    res.eval()
+    va = FeatureSet(args.data, "val")
+    text = np.load(args.tokens / "captions.npz")["vectors"]
+    cap = np.load(args.tokens / "val.npz")["caption_ids"]
+    out = {"base_layer_only": [], "residual_greedy": [], "residual_sampled": [], "all_true_layers": []}
+    nq = res.c.num_quantizers
+    for i in range(0, len(va), 3):
+        x = va.take(i)
+        x = x[: len(x) // 4 * 4][:200]
+        idx = tok.encode(torch.from_numpy(x)[None])
+        jg = features_to_motion(x * va.std + va.mean).joints()
+
+        def mpjpe(ix):
+            with torch.no_grad():
+                rec = tok.decode(ix)[0].numpy()
+            jp = features_to_motion(rec * va.std + va.mean).joints()
+            return 1000 * np.linalg.norm((jp - jp[:, 1:2]) - (jg - jg[:, 1:2]), axis=-1).mean()
+
+        q0 = idx.clone()
+        q0[..., 1:] = -1
+        out["base_layer_only"].append(mpjpe(q0))
+        out["all_true_layers"].append(mpjpe(idx))
+        tv, n = torch.from_numpy(text[cap[i, 0]])[None], idx.shape[1]
+        for key in ("residual_greedy", "residual_sampled"):
+            t = q0.clone()
+            g = torch.Generator().manual_seed(i)
+            for q in range(1, nq):
+                with torch.no_grad():
+                    lg = res(t, torch.tensor([q]), tv, torch.zeros(1), torch.tensor([n]))
+                if key == "residual_greedy":
+                    t[..., q] = lg.argmax(-1)
+                else:
+                    kth = torch.topk(lg, max(1, lg.shape[-1] // 10), -1).values[..., -1:]
+                    probs = lg.masked_fill(lg < kth, -1e9).softmax(-1)[0]
+                    t[0, :, q] = torch.multinomial(probs, 1, generator=g)[:, 0]
+            out[key].append(mpjpe(t))
+    res_ = {k: round(float(np.mean(v)), 2) for k, v in out.items()}
+    res_["takes"] = len(out["base_layer_only"])
+    print(json.dumps(res_, indent=1))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res_, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -175,8 +234,14 @@ def main(argv=None) -> int:
     e.add_argument("--models", type=Path, default=None)
     e.add_argument("--threads", type=int, default=2)
     e.add_argument("--json", default=None)
+    r = sub.add_parser("residual-check")
+    r.add_argument("--data", type=Path, default=Path("data/processed"))
+    r.add_argument("--tokens", type=Path, default=Path("data/tokens"))
+    r.add_argument("--runs", type=Path, default=Path("runs"))
+    r.add_argument("--threads", type=int, default=2)
+    r.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    return train(args) if args.cmd == "train" else eval_base(args)
+    return {"train": train, "eval-base": eval_base, "residual-check": residual_check}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,8 @@ def _sample(logits: torch.Tensor, k: int, temperature: float, noise: torch.Tenso
 def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_vec: np.ndarray, n_tokens: int,
                      uniform, steps: int = 10, cond_scale: float = 4.0, keep_ratio: float = 0.1,
                      temperature: float = 1.0, residual_temperature: float = 1.0,
-                     adapter=None, cue: np.ndarray | None = None, cue_scale: float = 2.0) -> np.ndarray:
+                     adapter=None, cue: np.ndarray | None = None, cue_scale: float = 2.0,
+                     residual_layers: int | None = None) -> np.ndarray:
     """With `adapter` and `cue` (4N, 30): three rows u (no text, no cue), t (text), tc (text +
     cue) and base-layer logits u + cond_scale (t - u) + cue_scale (tc - t); the residual layers
     use text guidance only."""
@@ -73,9 +74,10 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
         conf = logits.softmax(-1).gather(-1, pred[:, None])[:, 0]
         ids = torch.where(is_mask, pred, ids)
         scores = torch.where(is_mask, conf, torch.full_like(conf, 1e5))
-    tokens = torch.zeros(n_tokens, c.num_quantizers, dtype=torch.long)
+    tokens = torch.full((n_tokens, c.num_quantizers), -1, dtype=torch.long)
     tokens[:, 0] = ids
-    for q in range(1, c.num_quantizers):
+    layers = c.num_quantizers - 1 if residual_layers is None else residual_layers
+    for q in range(1, layers + 1):
         logits = guided(residual(tokens[None].expand(2, -1, -1), torch.full((2,), q, dtype=torch.long), text, drop, lengths))
         tokens[:, q] = _sample(logits, k, residual_temperature, _gumbel(uniform((n_tokens, c.num_codes))))
     return tokens.numpy()
