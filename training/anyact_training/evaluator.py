@@ -138,19 +138,26 @@ def eval_base(args) -> int:
     vc, vs = labels(va)
     ci, si = {c: i for i, c in enumerate(cfg["contents"])}, {s: i for i, s in enumerate(cfg["styles"])}
     yc, ys = np.array([ci[c] for c in vc]), np.array([si[s] for s in vs])
+    from anyact_runtime.generator import SampleOptions
     gen = BaseGenerator(args.models / "base" if args.models else None)
+    opts = SampleOptions(residual_layers=args.residual_layers, temperature=args.temperature)
     real = [va.take(i) for i in range(len(va))]
     fake = []
     for i, name in enumerate(va.names):
         seconds = min(len(real[i]) / FPS, gen.max_seconds)
-        m = gen.generate(va.info[name]["captions"][0], seconds=seconds, seed=i)
+        m = gen.generate(va.info[name]["captions"][0], seconds=seconds, seed=i, opts=opts)
         fake.append(((motion_to_features(m) - va.mean) / va.std).astype(np.float32))
     rc, rs, re = classify(model, real)
     gc, gs, ge = classify(model, fake)
+    tr = FeatureSet(args.data, "train")
+    _, _, te = classify(model, [tr.take(i) for i in range(len(tr))])
     res = {"val_takes": len(real),
            "real_content_acc": float((rc == yc).mean()), "gen_content_acc": float((gc == yc).mean()),
            "real_style_acc": float((rs == ys).mean()), "gen_style_acc": float((gs == ys).mean()),
-           "fid_real_vs_gen": frechet(re, ge)}
+           "fid_real_vs_gen": frechet(re, ge),
+           "fid_real_train_vs_real_val": frechet(te, re),  # the scale of this embedding's FID
+           "sampling": {"residual_layers": opts.residual_layers if opts.residual_layers is not None
+                        else gen.default_residual_layers, "temperature": opts.temperature}}
     res["content_ratio"] = res["gen_content_acc"] / max(res["real_content_acc"], 1e-9)
     res["target_content_ratio"] = 0.8
     print("| metric | value |\n|---|---|")
@@ -234,6 +241,8 @@ def main(argv=None) -> int:
     e.add_argument("--models", type=Path, default=None)
     e.add_argument("--threads", type=int, default=2)
     e.add_argument("--json", default=None)
+    e.add_argument("--residual-layers", type=int, default=None, help="default: the model card's")
+    e.add_argument("--temperature", type=float, default=1.0)
     r = sub.add_parser("residual-check")
     r.add_argument("--data", type=Path, default=Path("data/processed"))
     r.add_argument("--tokens", type=Path, default=Path("data/tokens"))
