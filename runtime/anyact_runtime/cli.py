@@ -35,7 +35,7 @@ def cmd_metrics(args) -> dict:
     return compute_metrics(motion.joints(), FPS, cue_joints, cue_mask)
 
 
-DEMO_PROMPT = "a person walks forward and waves the right hand"
+DEMO_PROMPT = "a person walks forward"
 
 
 def cmd_demo(args) -> dict:
