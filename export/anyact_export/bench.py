@@ -48,8 +48,8 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     gen.sample_tokens(vec, n, rng.random, opts)  # warm-up
     t_loop, tokens = timed(lambda: gen.sample_tokens(vec, n, np.random.default_rng(0).random, opts), args.repeats)
-    full = SampleOptions(residual_layers=gen.num_quantizers - 1)
-    t_loop_full, _ = timed(lambda: gen.sample_tokens(vec, n, np.random.default_rng(0).random, full), args.repeats)
+    base_only = SampleOptions(residual_layers=0)
+    t_loop_base, _ = timed(lambda: gen.sample_tokens(vec, n, np.random.default_rng(0).random, base_only), args.repeats)
     t_dec, feats = timed(lambda: gen.decode(tokens), args.repeats)
     motion = features_to_motion(feats, FPS)
     tmp = Path(tempfile.mkdtemp()) / "bench.bvh"
@@ -63,13 +63,13 @@ def main(argv=None) -> int:
 
     eager(layers)  # warm-up
     t_eager, _ = timed(lambda: eager(layers), args.repeats)
-    t_eager_full, _ = timed(lambda: eager(gen.num_quantizers - 1), args.repeats)
+    t_eager_base, _ = timed(lambda: eager(0), args.repeats)
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     res_ = {"motion_seconds": args.seconds, "tokens": n, "threads": 2,
             "text_encode_s": t_text, "sampling_loop_onnx_s": t_loop, "decode_s": t_dec, "bvh_write_s": t_bvh,
             "total_onnx_s": t_text + t_loop + t_dec + t_bvh, "sampling_loop_torch_eager_s": t_eager,
             "eager_over_onnx": t_eager / t_loop, "residual_layers_default": layers,
-            "sampling_loop_all_residual_onnx_s": t_loop_full, "sampling_loop_all_residual_eager_s": t_eager_full,
+            "sampling_loop_base_layer_only_onnx_s": t_loop_base, "sampling_loop_base_layer_only_eager_s": t_eager_base,
             "peak_rss_mb": rss_mb,
             "targets": {"sampling_loop_onnx_s": "<= 0.3", "eager_over_onnx": ">= 2"}}
     print(f"base generator, {args.seconds:g} s motion ({n} tokens), 2 threads, median of {args.repeats}; "
@@ -77,8 +77,8 @@ def main(argv=None) -> int:
     print(f"  text encoding          {t_text * 1000:8.1f} ms")
     print(f"  sampling loop (ONNX)   {t_loop * 1000:8.1f} ms   target <= 300 ms")
     print(f"  sampling loop (eager)  {t_eager * 1000:8.1f} ms   ratio eager/ONNX = {t_eager / t_loop:.2f}x (target >= 2x)")
-    print(f"  with all {gen.num_quantizers - 1} residual layers: ONNX {t_loop_full * 1000:.1f} ms, eager "
-          f"{t_eager_full * 1000:.1f} ms, ratio {t_eager_full / t_loop_full:.2f}x")
+    print(f"  base layer only (residual_layers=0): ONNX {t_loop_base * 1000:.1f} ms, eager "
+          f"{t_eager_base * 1000:.1f} ms, ratio {t_eager_base / t_loop_base:.2f}x")
     print(f"  decoding               {t_dec * 1000:8.1f} ms")
     print(f"  BVH writing            {t_bvh * 1000:8.1f} ms")
     print(f"  total (ONNX path)      {res_['total_onnx_s'] * 1000:8.1f} ms")
