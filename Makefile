@@ -69,7 +69,8 @@ eval-base: $(VENV)/.full data runs/evaluator/best.pt
 	HF_HUB_OFFLINE=1 $(PY) -m anyact_training.evaluator eval-base --json results/base_eval.json
 
 bench: $(VENV)/.full
-	$(PY) -m anyact_export.bench
+	$(PY) -m anyact_export.bench --json results/bench_base.json
+	$(PY) -m anyact_export.bench_vfe --seconds 10 --threads 2
 
 # ---- motion condition learning (issue 4) ------------------------------------------------
 .PHONY: condition-data train-adapter1 train-adapter2 train-ablations export-condition eval

@@ -77,3 +77,12 @@ def test_demo_writes_a_bvh(tmp_path):
     m = Motion.load_bvh(tmp_path / "demo.bvh")
     assert m.num_frames == res["frames"] == 120
     assert res["metrics"]["jitter"] >= 0
+
+
+def test_cli_generate_errors(tmp_path, capsys):
+    assert main(["generate", "--seconds", "2", "-o", str(tmp_path / "x.bvh")]) == 2
+    assert "--text" in capsys.readouterr().err
+    assert main(["generate", "--text", "a person runs", "--seconds", "2", "-o", str(tmp_path / "no" / "x.bvh")]) == 2
+    assert "No such file" in capsys.readouterr().err
+    assert main(["generate", "--text", "a person runs", "--seconds", "20", "-o", str(tmp_path / "x.bvh")]) == 2
+    assert "at most 10" in capsys.readouterr().err

@@ -127,8 +127,11 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         result = args.func(args)
-    except AnyActError as e:
+    except (AnyActError, ValueError) as e:  # bad input: the message names what is wrong
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # e.g. an output path that cannot be written
+        print(f"error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
         return 2
     print(json.dumps(result, indent=1))
     return 0
