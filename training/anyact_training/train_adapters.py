@@ -37,7 +37,9 @@ class ConditionSet(TokenSet):
     def __init__(self, tokens: Path, condition: Path, split: str):
         super().__init__(tokens, split)
         c = np.load(condition / f"{split}.npz")
-        assert list(c["names"]) == self.names, "condition data and tokens disagree: rebuild both"
+        if list(c["names"]) != self.names or not np.array_equal(c["lengths"] // 4, self.lengths):
+            raise SystemExit(f"{condition / (split + '.npz')} and {tokens / (split + '.npz')} come from different "
+                             f"`make data` builds: rebuild both (make tokens condition-data)")
         self.fstarts = c["starts"]
         self.local3d, self.glob, self.local2d = c["local3d"], c["global_"], c["local2d"]
 
