@@ -93,6 +93,26 @@ def cmd_generate(args) -> dict:
             "text": text, "seed": args.seed, "cue": args.cue}
 
 
+def cmd_cue(args) -> dict:
+    """Video (+ user keypoints) -> cue .npz by path A (tracking). The learned keypoint heads and
+    the router are not built yet, so --keypoints is required for now."""
+    from .tracking import track_keypoints
+
+    if not args.keypoints:
+        raise AnyActError("--keypoints KP.json is required: click any of the 10 joints on one frame "
+                          "(schema: docs/keypoints.md); automatic keypoint heads are not available yet")
+    cue, stats = track_keypoints(args.video, args.keypoints, stride=args.stride, return_stats=True)
+    cue.save(args.output)
+    from .skeleton import CUE_JOINT_NAMES
+    res = {"output": str(args.output), "frames": cue.num_frames, "fps": cue.fps, "size": list(cue.size),
+           "valid_share": {n: round(float(v), 3) for n, v in zip(CUE_JOINT_NAMES, cue.mask.mean(0))},
+           "tracking_fps": round(float(stats.fps), 1)}
+    if args.overlay:
+        from .overlay import write_overlay
+        res["overlay"] = str(write_overlay(args.video, cue, args.overlay, stride=args.stride))
+    return res
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="anyact", description="AnyAct: any character's video -> a 3D human performance (BVH).",
                                  epilog="example:  anyact generate --text \"a person walks forward\" --seconds 4 --seed 0 -o walk.bvh")
@@ -109,6 +129,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--temperature", type=float, default=1.0)
     g.add_argument("-o", "--output", required=True, help="output .bvh")
     g.set_defaults(func=cmd_generate)
+    c = sub.add_parser("cue", help="video + clicked keypoints -> tracked sparse 2D cue (.npz)")
+    c.add_argument("--video", required=True)
+    c.add_argument("--keypoints", help="keypoint JSON (docs/keypoints.md)")
+    c.add_argument("--stride", type=int, default=1, help="use every n-th frame")
+    c.add_argument("--overlay", help="also write the video with the tracked points drawn on it")
+    c.add_argument("-o", "--output", required=True, help="output cue .npz")
+    c.set_defaults(func=cmd_cue)
     m = sub.add_parser("metrics", help="print motion metrics (and JD-Min against a cue) as one JSON object")
     m.add_argument("motion", help="a BVH file on the canonical skeleton")
     m.add_argument("--cue", help="a cue .npz (joints, mask, fps, size)")
