@@ -86,3 +86,17 @@ def test_cli_generate_errors(tmp_path, capsys):
     assert "No such file" in capsys.readouterr().err
     assert main(["generate", "--text", "a person runs", "--seconds", "20", "-o", str(tmp_path / "x.bvh")]) == 2
     assert "at most 10" in capsys.readouterr().err
+
+
+def test_edits_through_generate_and_cli(tmp_path):
+    from anyact_runtime.motion import Motion
+    plain = generate(text="a person walks forward", seconds=3, seed=0)
+    spread = generate(text="a person walks forward", seconds=3, seed=0, arm_spread=0.0)
+    assert np.allclose(plain.joints(), spread.joints(), atol=1e-9)
+    assert main(["generate", "--text", "a person walks forward", "--seconds", "3", "--path", "0,0;20,0",
+                 "-o", str(tmp_path / "p.bvh")]) == 0
+    hips = Motion.load_bvh(tmp_path / "p.bvh").joints()[:, 1]
+    assert np.abs(hips[:, 2]).max() < 1e-4 and hips[-1, 0] > 1.0
+    assert main(["generate", "--text", "walk", "--seconds", "2", "--path", "a,b", "-o", str(tmp_path / "x.bvh")]) == 2
+    with pytest.raises(AnyActError, match="unknown generate"):
+        generate(text="walk", seconds=2, bogus=1)

@@ -86,8 +86,15 @@ def cmd_generate(args) -> dict:
     text = None if args.unconditional else args.text
     if text is None and not args.unconditional:
         raise AnyActError("give --text \"...\" (or --unconditional to generate without text)")
+    path = None
+    if args.path:
+        try:
+            path = [[float(v) for v in p.split(",")] for p in args.path.split(";") if p.strip()]
+        except ValueError:
+            raise AnyActError(f"--path must look like \"x,z;x,z;...\" in metres, got {args.path!r}") from None
     motion = generate(text=text, seconds=args.seconds, seed=args.seed, cue=args.cue, steps=args.steps,
-                      cond_scale=args.cond_scale, cue_scale=args.cue_scale, temperature=args.temperature)
+                      cond_scale=args.cond_scale, cue_scale=args.cue_scale, temperature=args.temperature,
+                      jump_height=args.jump_height, arm_spread=args.arm_spread, path=path)
     motion.save_bvh(args.output)
     return {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
             "text": text, "seed": args.seed, "cue": args.cue}
@@ -127,6 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
     g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue)")
     g.add_argument("--temperature", type=float, default=1.0)
+    g.add_argument("--jump-height", type=float, default=None, help="edit: scale the root's height above the ground (factor)")
+    g.add_argument("--arm-spread", type=float, default=None, help="edit: rotate both shoulders outward (degrees)")
+    g.add_argument("--path", default=None, help="edit: planar waypoints \"x,z;x,z;...\" (m) the root follows (post-hoc)")
     g.add_argument("-o", "--output", required=True, help="output .bvh")
     g.set_defaults(func=cmd_generate)
     c = sub.add_parser("cue", help="video + clicked keypoints -> tracked sparse 2D cue (.npz)")

@@ -219,12 +219,30 @@ def default_generator() -> BaseGenerator:
 
 
 def generate(text: str | bytes | None = None, seconds: float | None = None, seed: int = 0, cue=None,
+             jump_height: float | None = None, arm_spread: float | None = None, path=None,
              **sample_options) -> Motion:
     """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
     the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.Cue` or a path to a cue
-    ``.npz`` — its length sets the motion's. Same seed -> same motion (byte-identical BVH)."""
+    ``.npz`` — its length sets the motion's. Same seed -> same motion (byte-identical BVH).
+
+    Edits (see :mod:`anyact_runtime.edits`), applied to the generated motion in this order:
+    ``path`` (planar waypoints in metres, a post-hoc root override), ``jump_height`` (factor),
+    ``arm_spread`` (degrees)."""
+    from . import edits
+
     if cue is not None and not hasattr(cue, "joints"):
         from .cue import Cue
         cue = Cue.load(cue)
-    return default_generator().generate(text, seconds, seed, SampleOptions(**sample_options), cue=cue)
+    try:
+        opts = SampleOptions(**sample_options)
+    except TypeError as e:
+        raise AnyActError(f"unknown generate() option: {e}") from None
+    motion = default_generator().generate(text, seconds, seed, opts, cue=cue)
+    if path is not None:
+        motion = edits.follow_path(motion, path)
+    if jump_height is not None:
+        motion = edits.scale_jump(motion, jump_height)
+    if arm_spread is not None:
+        motion = edits.spread_arms(motion, arm_spread)
+    return motion
