@@ -165,15 +165,7 @@ class BaseGenerator:
             return u + s1 * (t - u) + s2 * (tc - t)
 
         base = masked_decode(logits, n, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
-        drops = np.array([0.0, 1.0], np.float32)
         return self._residual(base, text_vec, uniform, opts)
-
-    def _residual(self, base: np.ndarray, text_vec: np.ndarray, uniform, opts: SampleOptions) -> np.ndarray:
-        drops = np.array([0.0, 1.0], np.float32)
-        layers = self.default_residual_layers if opts.residual_layers is None else opts.residual_layers
-        return residual_decode(lambda t, q: guide(self.residual_logits(t, q, text_vec, drops), opts.cond_scale),
-                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio,
-                               opts.residual_temperature, min(layers, self.num_quantizers - 1))
 
     def cue_features(self, cue) -> np.ndarray:
         """A Cue -> the model's (4N, 30) input: normalised at 20 fps, cropped to whole tokens."""
