@@ -84,14 +84,15 @@ train-adapter1: $(VENV)/.full
 train-adapter2: $(VENV)/.full
 	$(PY) -m anyact_training.train_adapters --stage 2
 
-# (c) no L_3D and (f) 3D-GA frozen reuse stage 1; (d) no 3D-GA and (e) no L_O retrain it.
+# Ablation protocol (sized for 2 cores): every ablation is a short stage 2 (ABL_STEPS) from the
+# one shared stage-1 run; (b') is the full method under the same protocol, so (c)-(f) compare to it.
+# (d) and (e) therefore drop 3D-GA / L_O in stage 2 only (see results/condition.md).
+ABL_STEPS ?= 400
+ABL = $(PY) -m anyact_training.train_adapters --stage 2 --steps $(ABL_STEPS) --stage1 runs/adapter1 --threads 1
 train-ablations: $(VENV)/.full
-	$(PY) -m anyact_training.train_adapters --stage 2 --ablation no_l3d
-	$(PY) -m anyact_training.train_adapters --stage 2 --ablation ga_frozen
-	$(PY) -m anyact_training.train_adapters --stage 1 --ablation no_ga
-	$(PY) -m anyact_training.train_adapters --stage 2 --ablation no_ga
-	$(PY) -m anyact_training.train_adapters --stage 1 --ablation no_lo
-	$(PY) -m anyact_training.train_adapters --stage 2 --ablation no_lo
+	$(ABL) --out runs/adapter2_short & p=$$!; $(ABL) --ablation no_l3d && wait $$p
+	$(ABL) --ablation no_ga & p=$$!; $(ABL) --ablation no_lo && wait $$p
+	$(ABL) --ablation ga_frozen
 
 export-condition: $(VENV)/.full
 	$(PY) -m anyact_export.adapter --base runs/mask/best.pt --adapter runs/adapter2/best.pt --out models/condition

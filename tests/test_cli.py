@@ -22,7 +22,7 @@ def test_metrics_with_matching_cue(tmp_path, raw_takes, capsys):
     cue = project_cue(m.joints(), FPS, np.random.default_rng(0), camera_params=cam, augment=AugmentParams.none())
     cue_path = tmp_path / "cue.npz"
     cue.save(cue_path)
-    assert main(["metrics", str(bvh), "--cue", str(cue_path)]) == 0
+    assert main(["metrics", str(bvh), "--cue", str(cue_path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"jitter", "fsr", "ffl", "fsd", "jd_min", "jd_min_view"}
     # its own far, level-rolled perspective projection at a grid pitch: near one of the views
@@ -50,7 +50,7 @@ def test_metrics_cue_length_mismatch(tmp_path, raw_takes, capsys):
 
 def test_demo_round_trip(tmp_path):
     from tests.conftest import SHARED
-    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "roundtrip", "--shared", str(SHARED), "-o", str(tmp_path)],
+    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "roundtrip", "--shared", str(SHARED), "-o", str(tmp_path), "--json"],
                          capture_output=True, text=True, check=True)
     res = json.loads(out.stdout)
     assert res["max_joint_error_mm"] < 1.0

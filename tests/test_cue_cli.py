@@ -21,7 +21,7 @@ def test_cue_from_synthetic_clip(tmp_path, capsys):
     (tmp_path / "kp.json").write_text(json.dumps(kp))
     out = tmp_path / "cue.npz"
     assert main(["cue", "--video", str(clip.path), "--keypoints", str(tmp_path / "kp.json"), "-o", str(out),
-                 "--overlay", str(tmp_path / "overlay.mp4")]) == 0
+                 "--overlay", str(tmp_path / "overlay.mp4"), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     cue = Cue.load(out)
     assert cue.num_frames == 45 and cue.fps == 30.0 and tuple(cue.size) == (428, 240)
@@ -36,4 +36,4 @@ def test_cue_errors_exit_2(tmp_path, capsys):
     assert "missing.mp4" in capsys.readouterr().err
     (tmp_path / "v.mp4").write_text("not a video")
     assert main(["cue", "--video", str(tmp_path / "v.mp4"), "-o", str(tmp_path / "c.npz")]) == 2
-    assert "--keypoints" in capsys.readouterr().err
+    assert "v.mp4" in capsys.readouterr().err

@@ -70,7 +70,7 @@ def test_demo_writes_a_bvh(tmp_path):
     import json
     import subprocess
     import sys
-    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "demo", "-o", str(tmp_path)],
+    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "demo", "-o", str(tmp_path), "--json"],
                          capture_output=True, text=True, check=True)
     res = json.loads(out.stdout)
     from anyact_runtime.motion import Motion

@@ -2,7 +2,9 @@
 
 Base generator, one 10 s motion (50 tokens), 2 threads: text encoding, the guided sampling loop
 (10 masked steps + 5 residual layers, conditional and unconditional rows batched), decoding,
-BVH writing; and the same sampling loop in torch eager. The eager models are built from the
+BVH writing; and the same sampling loop in torch eager. With the shipped cue adapter
+(models/condition), also the three-row cue-guided loop (u / t / tc batched in one run, 10 s cue)
+beside its torch eager twin. The eager models are built from the
 shipped configuration with random weights (latency depends on the shapes, not the values, and
 the trained torch checkpoints are not shipped). Median of `--repeats` runs; peak RSS at the end.
 """
@@ -64,14 +66,30 @@ def main(argv=None) -> int:
     eager(layers)  # warm-up
     t_eager, _ = timed(lambda: eager(layers), args.repeats)
     t_eager_base, _ = timed(lambda: eager(0), args.repeats)
+    cue_res = {}
+    if gen.cue is not None:
+        from anyact_training.adapters import Adapter
+        cue_feat = np.random.default_rng(1).standard_normal((4 * n, 30)).astype(np.float32)
+        cue_feat[:, 20:] = 1.0  # mask flags
+        gen.sample_tokens_cue(vec, cue_feat, np.random.default_rng(0).random, opts)  # warm-up
+        t_cue, _ = timed(lambda: gen.sample_tokens_cue(vec, cue_feat, np.random.default_rng(0).random, opts), args.repeats)
+        adapter = Adapter(mask, "local2d").eval()
+
+        def eager_cue():
+            return reference_tokens(mask, res, vec, n, np.random.default_rng(0).random, steps=opts.steps,
+                                    residual_layers=layers, adapter=adapter, cue=cue_feat)
+
+        eager_cue()
+        t_cue_eager, _ = timed(eager_cue, args.repeats)
+        cue_res = {"cue_loop_onnx_s": t_cue, "cue_loop_torch_eager_s": t_cue_eager, "cue_eager_over_onnx": t_cue_eager / t_cue}
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     res_ = {"motion_seconds": args.seconds, "tokens": n, "threads": 2,
             "text_encode_s": t_text, "sampling_loop_onnx_s": t_loop, "decode_s": t_dec, "bvh_write_s": t_bvh,
             "total_onnx_s": t_text + t_loop + t_dec + t_bvh, "sampling_loop_torch_eager_s": t_eager,
             "eager_over_onnx": t_eager / t_loop, "residual_layers_default": layers,
             "sampling_loop_base_layer_only_onnx_s": t_loop_base, "sampling_loop_base_layer_only_eager_s": t_eager_base,
-            "peak_rss_mb": rss_mb,
-            "targets": {"sampling_loop_onnx_s": "<= 0.3", "eager_over_onnx": ">= 2"}}
+            "peak_rss_mb": rss_mb, **cue_res,
+            "targets": {"sampling_loop_onnx_s": "<= 0.3", "eager_over_onnx": ">= 2", "cue_loop_onnx_s": "<= 0.5"}}
     print(f"base generator, {args.seconds:g} s motion ({n} tokens), 2 threads, median of {args.repeats}; "
           f"default sampling = 10 masked steps + {layers} residual layers")
     print(f"  text encoding          {t_text * 1000:8.1f} ms")
@@ -79,6 +97,12 @@ def main(argv=None) -> int:
     print(f"  sampling loop (eager)  {t_eager * 1000:8.1f} ms   ratio eager/ONNX = {t_eager / t_loop:.2f}x (target >= 2x)")
     print(f"  base layer only (residual_layers=0): ONNX {t_loop_base * 1000:.1f} ms, eager "
           f"{t_eager_base * 1000:.1f} ms, ratio {t_eager_base / t_loop_base:.2f}x")
+    if cue_res:
+        print(f"  cue-guided loop, 3 rows u/t/tc (ONNX) {t_cue * 1000:8.1f} ms   target <= 500 ms")
+        print(f"  cue-guided loop (eager)               {t_cue_eager * 1000:8.1f} ms   ratio eager/ONNX = "
+              f"{t_cue_eager / t_cue:.2f}x")
+    else:
+        print(f"  cue-guided loop: no cue adapter in {gen.cue_dir} (run `make export-condition`)")
     print(f"  decoding               {t_dec * 1000:8.1f} ms")
     print(f"  BVH writing            {t_bvh * 1000:8.1f} ms")
     print(f"  total (ONNX path)      {res_['total_onnx_s'] * 1000:8.1f} ms")

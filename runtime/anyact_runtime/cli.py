@@ -1,6 +1,7 @@
-"""The `anyact` command line.
+"""The `anyact` command line (`anyact --help` shows a worked example).
 
 Exit codes: 0 success; 2 bad input (the message names what is wrong); 1 unexpected failure.
+``--json`` prints the result as one JSON object on stdout; ``--quiet`` hides the progress bars.
 """
 from __future__ import annotations
 
@@ -80,84 +81,140 @@ def cmd_roundtrip(args) -> dict:
             "max_joint_error_mm": round(err * 1000, 6), "written": str(path)}
 
 
+def _progress(args):
+    from .progress import Progress
+    return Progress(enabled=not (args.quiet or args.json))
+
+
 def cmd_generate(args) -> dict:
     from .generator import generate
 
     text = None if args.unconditional else args.text
     if text is None and not args.unconditional:
         raise AnyActError("give --text \"...\" (or --unconditional to generate without text)")
+    if args.keypoints and not args.video:
+        raise AnyActError("--keypoints needs --video: the points are clicked on the video's frames")
     path = None
     if args.path:
         try:
             path = [[float(v) for v in p.split(",")] for p in args.path.split(";") if p.strip()]
         except ValueError:
             raise AnyActError(f"--path must look like \"x,z;x,z;...\" in metres, got {args.path!r}") from None
-    motion = generate(text=text, seconds=args.seconds, seed=args.seed, cue=args.cue, steps=args.steps,
-                      cond_scale=args.cond_scale, cue_scale=args.cue_scale, temperature=args.temperature,
+    info: dict = {}
+    motion = generate(text=text, seconds=args.seconds, seed=args.seed, cue=args.cue, video=args.video,
+                      keypoints=args.keypoints, stride=args.stride, extract=args.extract, info=info,
+                      progress=_progress(args), steps=args.steps, cond_scale=args.cond_scale,
+                      cue_scale=args.cue_scale, temperature=args.temperature,
                       jump_height=args.jump_height, arm_spread=args.arm_spread, path=path)
     motion.save_bvh(args.output)
-    return {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
-            "text": text, "seed": args.seed, "cue": args.cue}
+    res = {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
+           "text": text, "seed": args.seed, "cue": args.cue}
+    if args.video:
+        res["video"] = args.video
+        res["extraction"] = {k: v for k, v in info.items() if k != "cue"}
+        if args.save_cue:
+            info["cue"].save(args.save_cue)
+            res["cue"] = args.save_cue
+    if args.preview:
+        from .preview import render
+        cue = info.get("cue") if args.video else args.cue
+        with _progress(args).stage("preview", motion.num_frames) as tick:
+            res["preview"] = render(motion, args.preview, video=args.video, cue=cue, stride=args.stride, progress=tick)
+    return res
 
 
 def cmd_cue(args) -> dict:
-    """Video (+ user keypoints) -> cue .npz by path A (tracking). The learned keypoint heads and
-    the router are not built yet, so --keypoints is required for now."""
-    from .tracking import track_keypoints
+    """Video (+ user keypoints) -> cue .npz: tracked keypoints (path A) or a learned head (path B)."""
+    from .vfe import extract_cue
 
-    if not args.keypoints:
-        raise AnyActError("--keypoints KP.json is required: click any of the 10 joints on one frame "
-                          "(schema: docs/keypoints.md); automatic keypoint heads are not available yet")
-    cue, stats = track_keypoints(args.video, args.keypoints, stride=args.stride, return_stats=True)
+    cue, info = extract_cue(args.video, args.keypoints, path=args.extract, stride=args.stride, progress=_progress(args))
     cue.save(args.output)
-    from .skeleton import CUE_JOINT_NAMES
-    res = {"output": str(args.output), "frames": cue.num_frames, "fps": cue.fps, "size": list(cue.size),
-           "valid_share": {n: round(float(v), 3) for n, v in zip(CUE_JOINT_NAMES, cue.mask.mean(0))},
-           "tracking_fps": round(float(stats.fps), 1)}
+    res = {"output": str(args.output), "frames": cue.num_frames, "fps": cue.fps, "size": list(cue.size), **info}
     if args.overlay:
         from .overlay import write_overlay
         res["overlay"] = str(write_overlay(args.video, cue, args.overlay, stride=args.stride))
     return res
 
 
+EPILOG = """worked example (a clip of any character -> a human BVH):
+  anyact cue --video hop.mp4 --keypoints hop_keypoints.json -o hop_cue.npz --overlay check.mp4
+  anyact generate --video hop.mp4 --keypoints hop_keypoints.json --text "a person hops forward" \\
+      --seed 0 -o hop.bvh --preview hop_preview.mp4
+  anyact generate --text "a person walks forward" --seconds 4 -o walk.bvh --json
+
+keypoints JSON: {"frame": 0, "points": {"root": [x, y], "head": [x, y], ...}} with any of
+root, head, l_elbow, l_wrist, r_elbow, r_wrist, l_knee, l_ankle, r_knee, r_ankle (docs/keypoints.md);
+without --keypoints a learned head (human or animal) is chosen automatically.
+
+exit codes: 0 success; 2 bad input (the message names what is wrong); 1 unexpected failure.
+--json prints one JSON object on stdout (and no progress bars); --quiet hides progress bars."""
+
+
 def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--quiet", action="store_true", help="no progress bars")
+    common.add_argument("--json", action="store_true", help="print the result as one JSON object (for scripts)")
     ap = argparse.ArgumentParser(prog="anyact", description="AnyAct: any character's video -> a 3D human performance (BVH).",
-                                 epilog="example:  anyact generate --text \"a person walks forward\" --seconds 4 --seed 0 -o walk.bvh")
+                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
-    g = sub.add_parser("generate", help="text -> motion BVH")
+    g = sub.add_parser("generate", parents=[common], help="text (+ a video or cue) -> motion BVH",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     g.add_argument("--text", help="the prompt, e.g. \"a person walks forward\"")
     g.add_argument("--unconditional", action="store_true", help="generate without text (explicit)")
     g.add_argument("--seconds", type=float, default=None, help="length in seconds (default: estimated from the text; max 10)")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--steps", type=int, default=10, help="masked decoding steps")
+    g.add_argument("--video", default=None, help="a clip of any character: the motion reenacts it (its length sets the motion's)")
+    g.add_argument("--keypoints", default=None, help="with --video: clicked keypoint JSON to track (docs/keypoints.md)")
+    g.add_argument("--extract", default="auto", choices=["auto", "track", "human", "animal"],
+                   help="with --video: the extraction path (auto: keypoints -> tracking, else the router)")
+    g.add_argument("--stride", type=int, default=1, help="with --video: use every n-th frame")
+    g.add_argument("--save-cue", default=None, help="with --video: also write the extracted cue .npz")
     g.add_argument("--cue", default=None, help="a cue .npz (from `anyact cue` or your own): the motion reenacts it; its length sets the motion's")
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
-    g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue)")
+    g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue or --video)")
     g.add_argument("--temperature", type=float, default=1.0)
     g.add_argument("--jump-height", type=float, default=None, help="edit: scale the root's height above the ground (factor)")
     g.add_argument("--arm-spread", type=float, default=None, help="edit: rotate both shoulders outward (degrees)")
     g.add_argument("--path", default=None, help="edit: planar waypoints \"x,z;x,z;...\" (m) the root follows (post-hoc)")
+    g.add_argument("--preview", default=None, help="also render a preview (.mp4 or .gif; side by side with --video)")
     g.add_argument("-o", "--output", required=True, help="output .bvh")
     g.set_defaults(func=cmd_generate)
-    c = sub.add_parser("cue", help="video + clicked keypoints -> tracked sparse 2D cue (.npz)")
+    c = sub.add_parser("cue", parents=[common], help="video (+ clicked keypoints) -> sparse 2D cue (.npz)")
     c.add_argument("--video", required=True)
-    c.add_argument("--keypoints", help="keypoint JSON (docs/keypoints.md)")
+    c.add_argument("--keypoints", help="keypoint JSON (docs/keypoints.md); without it a learned head is chosen")
+    c.add_argument("--extract", default="auto", choices=["auto", "track", "human", "animal"])
     c.add_argument("--stride", type=int, default=1, help="use every n-th frame")
-    c.add_argument("--overlay", help="also write the video with the tracked points drawn on it")
+    c.add_argument("--overlay", help="also write the video with the cue drawn on it")
     c.add_argument("-o", "--output", required=True, help="output cue .npz")
     c.set_defaults(func=cmd_cue)
-    m = sub.add_parser("metrics", help="print motion metrics (and JD-Min against a cue) as one JSON object")
+    m = sub.add_parser("metrics", parents=[common], help="print motion metrics (and JD-Min against a cue)")
     m.add_argument("motion", help="a BVH file on the canonical skeleton")
     m.add_argument("--cue", help="a cue .npz (joints, mask, fps, size)")
     m.set_defaults(func=cmd_metrics)
-    d = sub.add_parser("demo", help="run the main job on the shipped default input")
+    d = sub.add_parser("demo", parents=[common], help="run the main job on the shipped default input")
     d.add_argument("-o", "--output", default="demo_out")
     d.set_defaults(func=cmd_demo)
-    r = sub.add_parser("roundtrip", help="BVH -> features -> BVH on one mocap take from ../shared")
+    r = sub.add_parser("roundtrip", parents=[common], help="BVH -> features -> BVH on one mocap take from ../shared")
     r.add_argument("--shared", default="../shared")
     r.add_argument("-o", "--output", default="demo_out")
     r.set_defaults(func=cmd_roundtrip)
+    try:
+        from .server import add_cli
+    except ImportError:
+        pass
+    else:
+        add_cli(sub, parents=[common])
     return ap
+
+
+def _print_human(result: dict, indent: str = "") -> None:
+    for k, v in result.items():
+        if isinstance(v, dict) and v and len(json.dumps(v)) > 70:
+            print(f"{indent}{k}:")
+            _print_human(v, indent + "  ")
+        else:
+            print(f"{indent}{k}: {json.dumps(v) if isinstance(v, (dict, list)) else v}")
 
 
 def main(argv=None) -> int:
@@ -170,7 +227,11 @@ def main(argv=None) -> int:
     except OSError as e:  # e.g. an output path that cannot be written
         print(f"error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
         return 2
-    print(json.dumps(result, indent=1))
+    if result is not None:
+        if args.json:
+            print(json.dumps(result, indent=1))
+        else:
+            _print_human(result)
     return 0
 
 

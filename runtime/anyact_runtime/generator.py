@@ -212,17 +212,33 @@ def default_generator() -> BaseGenerator:
 
 def generate(text: str | bytes | None = None, seconds: float | None = None, seed: int = 0, cue=None,
              jump_height: float | None = None, arm_spread: float | None = None, path=None,
-             **sample_options) -> Motion:
+             video=None, keypoints=None, stride: int = 1, extract: str = "auto", info: dict | None = None,
+             progress=None, **sample_options) -> Motion:
     """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
     the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.Cue` or a path to a cue
     ``.npz`` — its length sets the motion's. Same seed -> same motion (byte-identical BVH).
+
+    ``video`` (a clip path) runs the video feature extractor first (:func:`~anyact_runtime.vfe.
+    extract_cue`: ``keypoints`` — a keypoint JSON path or dict — are tracked, otherwise the
+    router picks a learned head; ``extract`` forces a path; ``stride`` skips frames), then
+    generates from that cue. Pass a dict as ``info`` to receive what the extractor did (and the
+    cue, under ``"cue"``); ``progress``: a :class:`~anyact_runtime.progress.Progress`.
 
     Edits (see :mod:`anyact_runtime.edits`), applied to the generated motion in this order:
     ``path`` (planar waypoints in metres, a post-hoc root override), ``jump_height`` (factor),
     ``arm_spread`` (degrees)."""
     from . import edits
 
+    if video is not None:
+        if cue is not None:
+            raise AnyActError("give either a video or a cue, not both")
+        from .vfe import extract_cue
+        cue, extracted = extract_cue(video, keypoints, path=extract, stride=stride, progress=progress)
+        if info is not None:
+            info.update(extracted, cue=cue)
+    elif keypoints is not None:
+        raise AnyActError("keypoints were given without a video: they are clicked on a video's frames")
     if cue is not None and not hasattr(cue, "joints"):
         from .cue import Cue
         cue = Cue.load(cue)

@@ -328,7 +328,7 @@ def _as_keyframes(keyframes, info: VideoInfo) -> list[Keyframe]:
 
 def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                     params: TrackerParams = TrackerParams(), max_seconds: float | None = MAX_SECONDS,
-                    return_stats: bool = False) -> Cue | tuple[Cue, TrackStats]:
+                    return_stats: bool = False, progress=None) -> Cue | tuple[Cue, TrackStats]:
     """Track user keypoints through a video; returns the sparse 2D :class:`Cue`.
 
     ``keyframes``: a keypoint JSON path, a keypoint dict, or ``list[Keyframe]`` (validated
@@ -337,7 +337,8 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     and the cue's ``fps`` is the video's fps / ``stride``. ``params``: :class:`TrackerParams`.
     ``max_seconds``: the video duration limit (:func:`~anyact_runtime.video.probe`).
     The cue is in original pixels, ``size`` = the video's ``(width, height)``, masked where a
-    point is not tracked. With ``return_stats``, returns ``(cue, TrackStats)``.
+    point is not tracked. With ``return_stats``, returns ``(cue, TrackStats)``. ``progress``: a
+    :class:`~anyact_runtime.progress.Progress` (one bar over both passes).
 
     Raises :class:`~anyact_runtime.video.VideoError` (bad video or stride),
     :class:`~anyact_runtime.keypoints.KeypointError` (bad keypoints) or :class:`TrackingError`.
@@ -374,6 +375,9 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     lost_count = np.zeros(_NJ, np.int64)
     steps = 0
     buf = _FrameBuffer(n_buf, (tsize[1], tsize[0]), p.buffer_mb * 2 ** 20)
+    from .progress import QUIET
+    bar = (progress or QUIET).stage("tracking", m + n_buf)
+    tick = bar.__enter__()
     try:
         # ---- forward pass: stream the video once ---------------------------------------------
         state, prev, read = _State(), None, 0
@@ -388,6 +392,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
             if pos < n_buf:
                 buf.data[pos] = gray
             prev, read = gray, pos + 1
+            tick()
         if read < m:  # the container over-reported its frame count: the video ended early
             missing = [f for f in kf_frames if f >= frames[read]]
             if missing:
@@ -407,8 +412,10 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
             anchor(state, pos, gray)
             xy[pos], valid[pos] = state.pts, state.alive
             prev = gray
+            tick()
         buffer_kind = buf.kind
     finally:
+        bar.__exit__(None, None, None)
         buf.close()
 
     joints, mask = _combine(frames, kfs, tracks, p.disagreement, sx, sy)

@@ -8,9 +8,11 @@ Jitter / FSR / FFL / FSD plus their ratios to method (a) (the R-metrics); and th
 (dominant frequency of the generated sparse joints in the best JD view vs the cue's, within
 10%) on periodic takes (walk, run, wave).
 
-Methods: (a) text-only base; (b) 2D-LA (full); (c) without L_3D; (d) without 3D-GA; (e) without
-L_O; (f) 3D-GA frozen in stage 2; (g) 3D-LA fed ground-truth 3D (upper bound). Methods whose
-checkpoint is missing are reported as missing, never silently skipped.
+Methods: (a) text-only base; (b) 2D-LA (full, the shipped adapter); (b') the full method under the
+ablation protocol; (c) without L_3D; (d) without 3D-GA; (e) without L_O; (f) 3D-GA frozen in
+stage 2; (g) 3D-LA fed ground-truth 3D (upper bound). The ablation protocol (`make
+train-ablations`) is a short stage 2 from the one shared stage-1 run, so (c)-(f) compare with (b'),
+not with (b). Methods whose checkpoint is missing are reported as missing, never silently skipped.
 
     python -m anyact_training.eval_condition [--takes 100] --out results/condition.md
 """
@@ -37,7 +39,8 @@ from .train_adapters import AdapterBundle, ConditionSet, load_base
 
 METHODS = {
     "a": ("text-only base", None),
-    "b": ("2D-LA (full method)", "adapter2"),
+    "b": ("2D-LA (full method, shipped)", "adapter2"),
+    "b'": ("2D-LA, ablation protocol", "adapter2_short"),
     "c": ("without L_3D", "adapter2_no_l3d"),
     "d": ("without 3D-GA", "adapter2_no_ga"),
     "e": ("without L_O", "adapter2_no_lo"),
@@ -67,7 +70,7 @@ def main(argv=None) -> int:
     tok = load_tokenizer(args.runs / "tokenizer" / "best.pt")
     fs = FeatureSet(args.data, "test")
     cs = ConditionSet(args.tokens, args.condition, "test")
-    adapters, missing = {}, []
+    adapters, missing, trained = {}, [], {"a": "-"}
     for key, (_, run) in METHODS.items():
         if run is None:
             continue
@@ -79,6 +82,7 @@ def main(argv=None) -> int:
         b = AdapterBundle(base, s["config"]["stage"], s["config"]["ablation"])
         b.load_state_dict(s["model"])
         adapters[key] = b.local.eval()
+        trained[key] = f"stage {s['config']['stage']}: {s['config']['args']['steps']} (best {s['step']})"
     rng = np.random.default_rng(args.seed)
     order = rng.permutation(len(fs))[: args.takes]
     rows = {k: [] for k in METHODS if k == "a" or k in adapters}
@@ -123,18 +127,18 @@ def main(argv=None) -> int:
     lines = [f"# Motion condition learning — evaluation\n",
              f"Command: `python -m anyact_training.eval_condition --takes {args.takes} --seed {args.seed}` "
              f"({len(order)} test takes, seeded camera, augmentation off, same seed per method).\n",
-             "| method | JD-Min | JD-Min / (a) | Jitter | R-Jitter | FSR | R-FSR | FFL | R-FFL | FSD | R-FSD | rhythm within 10% |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| method | steps | JD-Min | JD-Min / (a) | Jitter | R-Jitter | FSR | R-FSR | FFL | R-FFL | FSD | R-FSD | rhythm within 10% |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, s in summary.items():
         r = lambda m: s[m] / a[m] if a[m] > 0 else float("nan")  # noqa: E731
-        lines.append(f"| ({key}) {METHODS[key][0]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | {s['jitter']:.2f} | {r('jitter'):.3f} | "
+        lines.append(f"| ({key}) {METHODS[key][0]} | {trained[key]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | {s['jitter']:.2f} | {r('jitter'):.3f} | "
                      f"{s['fsr']:.4f} | {r('fsr'):.3f} | {s['ffl']:.4f} | {r('ffl'):.3f} | {s['fsd']:.4f} | {r('fsd'):.3f} | "
                      f"{s['rhythm_share']:.2f} ({s['rhythm_cases']}) |")
     for m in missing:
         lines.append(f"\nMissing: {m}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
-    args.out.with_suffix(".json").write_text(json.dumps({"summary": summary, "missing": missing}, indent=1))
+    args.out.with_suffix(".json").write_text(json.dumps({"summary": summary, "trained": trained, "missing": missing}, indent=1))
     print("\n".join(lines))
     return 0
 

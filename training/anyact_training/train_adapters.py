@@ -112,10 +112,10 @@ def main(argv=None) -> int:
     la3d = None
     if args.stage == 2:
         s1 = torch.load((args.stage1 or Path("runs") / f"adapter1{s1_suffix}") / "best.pt", map_location="cpu", weights_only=False)
-        prev = AdapterBundle(base, 1, args.ablation)
+        prev = AdapterBundle(base, 1, s1["config"]["ablation"])  # the stage-1 run's own variant
         prev.load_state_dict(s1["model"])
         la3d = freeze(prev.local)
-        if bundle.glob is not None:
+        if bundle.glob is not None and prev.glob is not None:
             bundle.glob.load_state_dict(prev.glob.state_dict())
             if args.ablation == "ga_frozen":
                 freeze(bundle.glob)

@@ -1,0 +1,180 @@
+"""Path B of the video feature extractor: the learned keypoint heads, run with onnxruntime.
+
+Two heads ship in ``models/vfe/``: ``human.onnx`` (COCO-17) and ``animal.onnx`` (AP-10K), each
+with a JSON card beside it (input size, keypoint names, training command and validation PCK).
+
+Graph interface: ``image`` float32 ``(B, 3, S, S)``, RGB in [0, 1] -> ``heatmaps`` float32
+``(B, 17, S/4, S/4)`` in [0, 1] (a sigmoid); the peak of keypoint k's map is its position and
+its height the keypoint's confidence (trained towards 0 where the keypoint is not visible).
+
+Detection on a frame is two passes: the whole frame letterboxed to S x S finds the character,
+then the square crop around its confident keypoints (enlarged by ``CROP_MARGIN``) is run again
+at full head resolution. Peaks are refined to sub-pixel with a quadratic fit of the 3 x 3
+neighbourhood. Over a clip, positions are smoothed by a One-Euro filter and confidence
+becomes the mask (``threshold``).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import AnyActError
+from .keypoint_sets import KEYPOINT_SETS, to_cue
+from .sessions import session
+from .text import models_dir
+
+HEAD_KINDS = ("human", "animal")
+CROP_MARGIN = 1.35
+THRESHOLD = 0.3
+
+
+class HeadError(AnyActError):
+    """A keypoint head that is missing or malformed."""
+
+
+def letterbox(img: np.ndarray, box: tuple[float, float, float], size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Crop the square ``box = (cx, cy, side)`` (pixels; may leave the image: padded grey) from
+    an RGB image and resize it to ``size``. Returns the crop and the affine (2, 3) map from crop
+    pixels back to image pixels (continuous coordinates)."""
+    cx, cy, side = box
+    s = side / size
+    # image = s * crop + (cx - side / 2, cy - side / 2)
+    back = np.array([[s, 0.0, cx - side / 2], [0.0, s, cy - side / 2]])
+    fwd = np.array([[1 / s, 0.0, -(cx - side / 2) / s], [0.0, 1 / s, -(cy - side / 2) / s]])
+    # cv2 maps pixel centres: a continuous point p sits at p - 0.5 in its index space
+    m = fwd.copy()
+    m[:, 2] += 0.5 * (fwd[:, 0] + fwd[:, 1]) - 0.5
+    crop = cv2.warpAffine(img, m, (size, size), flags=cv2.INTER_AREA if s > 1 else cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(127, 127, 127))
+    return crop, back
+
+
+def decode_heatmaps(hm: np.ndarray, stride: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K, h, w) heatmaps -> (K, 2) positions in input pixels (continuous) and (K,) peaks."""
+    k, h, w = hm.shape
+    flat = hm.reshape(k, -1).argmax(1)
+    ys, xs = np.divmod(flat, w)
+    conf = hm[np.arange(k), ys, xs].astype(np.float64)
+    dx = np.zeros(k)
+    dy = np.zeros(k)
+    for i in range(k):
+        y, x = ys[i], xs[i]
+        if 0 < x < w - 1:
+            l, c, r = hm[i, y, x - 1], hm[i, y, x], hm[i, y, x + 1]
+            den = l - 2 * c + r
+            dx[i] = np.clip(0.5 * (l - r) / den, -0.5, 0.5) if den < 0 else 0.0
+        if 0 < y < h - 1:
+            u, c, d = hm[i, y - 1, x], hm[i, y, x], hm[i, y + 1, x]
+            den = u - 2 * c + d
+            dy[i] = np.clip(0.5 * (u - d) / den, -0.5, 0.5) if den < 0 else 0.0
+    pts = np.stack([(xs + 0.5 + dx) * stride, (ys + 0.5 + dy) * stride], axis=1)
+    return pts, conf
+
+
+class KeypointHead:
+    """One shipped head (``kind`` = "human" or "animal") on onnxruntime."""
+
+    def __init__(self, kind: str, model_dir: str | Path | None = None):
+        if kind not in HEAD_KINDS:
+            raise HeadError(f"unknown keypoint head {kind!r}; expected one of {HEAD_KINDS}")
+        d = Path(model_dir) if model_dir else models_dir() / "vfe"
+        graph, card = d / f"{kind}.onnx", d / f"{kind}.json"
+        if not graph.is_file() or not card.is_file():
+            raise HeadError(f"the {kind} keypoint head is missing: {graph} and {card} (run `make export-vfe`)")
+        self.kind = kind
+        self.card = json.loads(card.read_text())
+        self.size = int(self.card["input_size"])
+        self.stride = float(self.card["stride"])
+        self.names = tuple(self.card["keypoints"])
+        if self.names != KEYPOINT_SETS[kind]:
+            raise HeadError(f"{card}: keypoint names do not match the {kind} set {KEYPOINT_SETS[kind]}")
+        self.sess = session(graph)
+
+    def heatmaps(self, crops: np.ndarray) -> np.ndarray:
+        """(B, S, S, 3) uint8 RGB crops -> (B, K, S/4, S/4) heatmaps."""
+        x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
+        return self.sess.run(None, {"image": x})[0]
+
+    def _pass(self, rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
+        crop, back = letterbox(rgb, box, self.size)
+        pts, conf = decode_heatmaps(self.heatmaps(crop[None])[0], self.stride)
+        return pts @ back[:, :2].T + back[:, 2], conf
+
+    def detect(self, frame_bgr: np.ndarray, threshold: float = THRESHOLD) -> tuple[np.ndarray, np.ndarray]:
+        """One BGR frame -> (K, 2) keypoints in frame pixels and (K,) confidences."""
+        rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
+        h, w = rgb.shape[:2]
+        pts, conf = self._pass(rgb, (w / 2, h / 2, max(w, h)))
+        ok = conf >= threshold
+        if ok.sum() >= 3:
+            lo, hi = pts[ok].min(0), pts[ok].max(0)
+            side = max(float((hi - lo).max()) * CROP_MARGIN, 0.15 * max(w, h), 16.0)
+            c = (lo + hi) / 2
+            pts2, conf2 = self._pass(rgb, (c[0], c[1], side))
+            return pts2, conf2
+        return pts, conf
+
+
+@dataclass
+class OneEuro:
+    """The One-Euro filter (Casiez et al. 2012) over a (F, ...) series at ``fps``; masked
+    samples are skipped and restart the filter after a gap."""
+
+    min_cutoff: float = 1.5
+    beta: float = 0.05
+    d_cutoff: float = 1.0
+
+    @staticmethod
+    def _alpha(cutoff: float, dt: float) -> float:
+        tau = 1.0 / (2 * math.pi * cutoff)
+        return 1.0 / (1.0 + tau / dt)
+
+    def __call__(self, x: np.ndarray, valid: np.ndarray, fps: float) -> np.ndarray:
+        """x (F, J, 2), valid (F, J) -> smoothed copy (invalid samples untouched)."""
+        out = np.array(x, dtype=np.float64)
+        dt = 1.0 / fps
+        for j in range(x.shape[1]):
+            prev = dprev = None
+            for f in range(x.shape[0]):
+                if not valid[f, j]:
+                    prev = dprev = None
+                    continue
+                v = out[f, j]
+                if prev is None:
+                    prev, dprev = v.copy(), np.zeros_like(v)
+                    continue
+                d = (v - prev) / dt
+                a_d = self._alpha(self.d_cutoff, dt)
+                dprev = a_d * d + (1 - a_d) * dprev
+                cutoff = self.min_cutoff + self.beta * float(np.linalg.norm(dprev))
+                a = self._alpha(cutoff, dt)
+                prev = a * v + (1 - a) * prev
+                out[f, j] = prev
+        return out
+
+
+def detect_clip(head: KeypointHead, frames, fps: float, threshold: float = THRESHOLD,
+                smoother: OneEuro | None = OneEuro(), progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run a head on an iterable of BGR frames -> cue joints (F, 10, 2), mask (F, 10) and the
+    per-frame mean keypoint confidence (F,)."""
+    pts_all, conf_all = [], []
+    for frame in frames:
+        p, c = head.detect(frame, threshold)
+        pts_all.append(p)
+        conf_all.append(c)
+        if progress is not None:
+            progress(1)
+    if not pts_all:
+        raise HeadError("no frames to run the keypoint head on")
+    pts, conf = np.stack(pts_all), np.stack(conf_all)
+    joints, jconf = to_cue(pts, conf, head.kind, threshold)
+    mask = jconf >= threshold
+    if smoother is not None:
+        joints = smoother(joints, mask, fps)
+    joints = np.where(mask[..., None], joints, 0.0)
+    return joints.astype(np.float32), mask, conf.mean(1)
