@@ -33,8 +33,8 @@ $(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py 
 
 data: $(DATA)/processed/manifest.json
 
-test: $(VENV)/.full data
-	$(PY) -m pytest -q
+test: $(VENV)/.full data render-deps browser-deps
+	PYOPENGL_PLATFORM=osmesa $(PY) -m pytest -q
 
 clean-data:
 	rm -rf $(DATA)
@@ -71,6 +71,7 @@ eval-base: $(VENV)/.full data runs/evaluator/best.pt
 bench: $(VENV)/.full
 	$(PY) -m anyact_export.bench --json results/bench_base.json
 	$(PY) -m anyact_export.bench_vfe --seconds 10 --threads 2
+	$(PY) -m anyact_export.bench_e2e --seconds 10 --json results/bench_e2e.json
 
 # ---- motion condition learning (issue 4) ------------------------------------------------
 .PHONY: condition-data train-adapter1 train-adapter2 train-ablations export-condition eval
@@ -87,7 +88,7 @@ train-adapter2: $(VENV)/.full
 # Ablation protocol (sized for 2 cores): every ablation is a short stage 2 (ABL_STEPS) from the
 # one shared stage-1 run; (b') is the full method under the same protocol, so (c)-(f) compare to it.
 # (d) and (e) therefore drop 3D-GA / L_O in stage 2 only (see results/condition.md).
-ABL_STEPS ?= 400
+ABL_STEPS ?= 600
 ABL = $(PY) -m anyact_training.train_adapters --stage 2 --steps $(ABL_STEPS) --stage1 runs/adapter1 --threads 1
 train-ablations: $(VENV)/.full
 	$(ABL) --out runs/adapter2_short & p=$$!; $(ABL) --ablation no_l3d && wait $$p
@@ -99,3 +100,27 @@ export-condition: $(VENV)/.full
 
 eval: $(VENV)/.full data
 	$(PY) -m anyact_training.eval_condition --takes 100 --out results/condition.md
+
+# ---- path B of the video feature extractor: synthetic renders -> keypoint heads -> ONNX ------
+.PHONY: render-deps browser-deps vfe-data train-vfe export-vfe
+
+# the browser test drives Debian's chromium headless through chromedriver
+browser-deps:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then DEBIAN_FRONTEND=noninteractive apt-get install -y chromium chromium-driver >/dev/null; \
+	  else echo "missing chromium/chromedriver: install the Debian packages chromium and chromium-driver"; exit 1; fi; }
+
+# pyrender renders offscreen through OSMesa (Debian libosmesa6); installed here when possible
+render-deps:
+	@ldconfig -p | grep -q libOSMesa || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then DEBIAN_FRONTEND=noninteractive apt-get install -y libosmesa6 >/dev/null; \
+	  else echo "missing libOSMesa: install the Debian package libosmesa6 (apt-get install libosmesa6)"; exit 1; fi; }
+
+vfe-data: $(VENV)/.full data render-deps
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth_keypoints --processed $(DATA)/processed --out $(DATA)/vfe
+
+train-vfe: $(VENV)/.full
+	$(PY) -m anyact_training.train_keypoints --kind human & p=$$!; $(PY) -m anyact_training.train_keypoints --kind animal && wait $$p
+
+export-vfe: $(VENV)/.full
+	$(PY) -m anyact_export.vfe --runs runs --out models/vfe

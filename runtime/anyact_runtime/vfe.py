@@ -100,10 +100,13 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
         with progress.stage(f"{kind} keypoints", len(range(0, info.frame_count, stride))) as tick:
             joints, mask, _ = detect_clip(heads[kind], (f for _, f in iter_frames(video, stride, info=info)), fps,
                                           progress=tick)
+        if not mask[:, 0].any():
+            raise AnyActError(f"{video}: the root (hips) was never found by the {kind} head, so no cue can be "
+                              f"made: {KEYPOINT_HELP}")
         cue = Cue(joints=joints, mask=mask, fps=fps, size=(info.width, info.height))
         res = {"path": kind, "router_scores": scores}
     res["valid_share"] = {n: round(float(v), 3) for n, v in zip(CUE_JOINT_NAMES, cue.mask.mean(0))}
     if not cue.mask[:, 0].any():
-        raise AnyActError(f"{video}: the root (hips) was never found ({res['path']} path), so no cue can be "
-                          f"made: {KEYPOINT_HELP}")
+        raise AnyActError(f"{video}: the root was never tracked, so no cue can be made: click the root "
+                          f"(hips) on a keyframe")
     return cue, res
