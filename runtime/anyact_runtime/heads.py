@@ -9,7 +9,8 @@ its height the keypoint's confidence (trained towards 0 where the keypoint is no
 
 Detection on a frame is two passes: the whole frame letterboxed to S x S finds the character,
 then the square crop around its confident keypoints (enlarged by ``CROP_MARGIN``) is run again
-at full head resolution. Peaks are refined to sub-pixel with a quadratic fit of the 3 x 3
+at full head resolution. Over a clip the crop box follows the character from frame to frame, so
+the whole-frame pass only runs when the crop loses it (fewer than 3 confident keypoints). Peaks are refined to sub-pixel with a quadratic fit of the 3 x 3
 neighbourhood. Over a clip, positions are smoothed by a One-Euro filter and confidence
 becomes the mask (``threshold``).
 """
@@ -105,19 +106,37 @@ class KeypointHead:
         pts, conf = decode_heatmaps(self.heatmaps(crop[None])[0], self.stride)
         return pts @ back[:, :2].T + back[:, 2], conf
 
-    def detect(self, frame_bgr: np.ndarray, threshold: float = THRESHOLD) -> tuple[np.ndarray, np.ndarray]:
-        """One BGR frame -> (K, 2) keypoints in frame pixels and (K,) confidences."""
+    def detect(self, frame_bgr: np.ndarray, threshold: float = THRESHOLD,
+               box: tuple[float, float, float] | None = None) -> tuple[np.ndarray, np.ndarray, tuple | None]:
+        """One BGR frame -> (K, 2) keypoints in frame pixels, (K,) confidences, and the crop
+        box for the next frame (None if fewer than 3 keypoints are confident). With ``box`` (the
+        previous frame's), the whole-frame pass is skipped unless that crop finds too little."""
         rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
         h, w = rgb.shape[:2]
+        if box is not None:
+            pts, conf = self._pass(rgb, box)
+            nxt = self._box(pts, conf, threshold, w, h)
+            if nxt is not None:
+                return pts, conf, nxt
         pts, conf = self._pass(rgb, (w / 2, h / 2, max(w, h)))
+        first = self._box(pts, conf, threshold, w, h)
+        if first is None:
+            return pts, conf, None
+        pts2, conf2 = self._pass(rgb, first)
+        nxt = self._box(pts2, conf2, threshold, w, h)
+        if nxt is None:  # the crop lost it: keep the whole-frame answer
+            return pts, conf, first
+        return pts2, conf2, nxt
+
+    @staticmethod
+    def _box(pts, conf, threshold, w, h):
         ok = conf >= threshold
-        if ok.sum() >= 3:
-            lo, hi = pts[ok].min(0), pts[ok].max(0)
-            side = max(float((hi - lo).max()) * CROP_MARGIN, 0.15 * max(w, h), 16.0)
-            c = (lo + hi) / 2
-            pts2, conf2 = self._pass(rgb, (c[0], c[1], side))
-            return pts2, conf2
-        return pts, conf
+        if ok.sum() < 3:
+            return None
+        lo, hi = pts[ok].min(0), pts[ok].max(0)
+        side = max(float((hi - lo).max()) * CROP_MARGIN, 0.15 * max(w, h), 16.0)
+        c = (lo + hi) / 2
+        return float(c[0]), float(c[1]), side
 
 
 @dataclass
@@ -163,8 +182,9 @@ def detect_clip(head: KeypointHead, frames, fps: float, threshold: float = THRES
     """Run a head on an iterable of BGR frames -> cue joints (F, 10, 2), mask (F, 10) and the
     per-frame mean keypoint confidence (F,)."""
     pts_all, conf_all = [], []
+    box = None
     for frame in frames:
-        p, c = head.detect(frame, threshold)
+        p, c, box = head.detect(frame, threshold, box)
         pts_all.append(p)
         conf_all.append(c)
         if progress is not None:

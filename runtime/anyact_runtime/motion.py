@@ -150,3 +150,8 @@ class Motion:
 
     def slice(self, start: int, stop: int) -> "Motion":
         return Motion(self.rotations[start:stop], self.root_positions[start:stop], self.fps, self.skeleton_offsets)
+
+    def render(self, path, **kwargs):
+        """Write a preview video/GIF of this motion; see :func:`anyact_runtime.preview.render`."""
+        from .preview import render
+        return render(self, path, **kwargs)
