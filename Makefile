@@ -88,7 +88,7 @@ train-adapter2: $(VENV)/.full
 # Ablation protocol (sized for 2 cores): every ablation is a short stage 2 (ABL_STEPS) from the
 # one shared stage-1 run; (b') is the full method under the same protocol, so (c)-(f) compare to it.
 # (d) and (e) therefore drop 3D-GA / L_O in stage 2 only (see results/condition.md).
-ABL_STEPS ?= 600
+ABL_STEPS ?= 400
 ABL = $(PY) -m anyact_training.train_adapters --stage 2 --steps $(ABL_STEPS) --stage1 runs/adapter1 --threads 1
 train-ablations: $(VENV)/.full
 	$(ABL) --out runs/adapter2_short & p=$$!; $(ABL) --ablation no_l3d && wait $$p
@@ -102,7 +102,11 @@ eval: $(VENV)/.full data
 	$(PY) -m anyact_training.eval_condition --takes 100 --out results/condition.md
 
 # ---- path B of the video feature extractor: synthetic renders -> keypoint heads -> ONNX ------
-.PHONY: render-deps browser-deps vfe-data train-vfe export-vfe
+.PHONY: render-deps browser-deps vfe-data train-vfe export-vfe demo-clip
+
+# the shipped demo input (examples/demo_kangaroo.*), rendered by our own code
+demo-clip: $(VENV)/.full render-deps
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.demo_clip --out examples
 
 # the browser test drives Debian's chromium headless through chromedriver
 browser-deps:

@@ -75,8 +75,9 @@ def test_demo_writes_a_bvh(tmp_path):
     res = json.loads(out.stdout)
     from anyact_runtime.motion import Motion
     m = Motion.load_bvh(tmp_path / "demo.bvh")
-    assert m.num_frames == res["frames"] == 120
-    assert res["metrics"]["jitter"] >= 0
+    assert m.num_frames == res["frames"] == 100  # the 5 s demo clip at 20 fps
+    assert res["extraction"]["path"] == "track" and res["metrics"]["jd_min"] < 0.5
+    assert (tmp_path / "demo_cue.npz").is_file() and res["preview"]["frames"] == 100
 
 
 def test_cli_generate_errors(tmp_path, capsys):

@@ -36,22 +36,48 @@ def cmd_metrics(args) -> dict:
     return compute_metrics(motion.joints(), FPS, cue_joints, cue_mask)
 
 
-DEMO_PROMPT = "a person walks forward"
+DEMO_PROMPT = "a person hops forward"
+DEMO_CLIP = "demo_kangaroo.mp4"
+DEMO_KEYPOINTS = "demo_kangaroo_keypoints.json"
+
+
+def examples_dir() -> Path:
+    """The shipped example inputs: $ANYACT_EXAMPLES, else the repository's examples/."""
+    import os
+    env = os.environ.get("ANYACT_EXAMPLES")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "examples"
 
 
 def cmd_demo(args) -> dict:
-    """The main job on the project's own default input (no ../shared needed): text -> BVH."""
+    """The main job on the project's own default input (no ../shared needed): a procedurally
+    animated kangaroo-like rig rendered by our code + its keypoint file -> tracked cue ->
+    cue-guided generation -> BVH, a side-by-side preview and the metrics."""
+    from .cue import normalized
     from .features import FPS
     from .generator import generate
     from .metrics import compute_metrics
 
+    ex = examples_dir()
+    clip, kp = ex / DEMO_CLIP, ex / DEMO_KEYPOINTS
+    if not clip.is_file() or not kp.is_file():
+        raise AnyActError(f"the demo input is missing: {clip} and {kp} (regenerate with `make demo-clip`)")
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    motion = generate(text=DEMO_PROMPT, seconds=6.0, seed=0)
+    info: dict = {}
+    progress = _progress(args)
+    motion = generate(text=DEMO_PROMPT, video=clip, keypoints=kp, seed=0, info=info, progress=progress)
     path = out / "demo.bvh"
     motion.save_bvh(path)
-    return {"prompt": DEMO_PROMPT, "seconds": motion.seconds, "frames": motion.num_frames, "written": str(path),
-            "metrics": compute_metrics(motion.joints(), FPS)}
+    cue = info["cue"]
+    cue.save(out / "demo_cue.npz")
+    from .preview import render
+    with progress.stage("preview", motion.num_frames) as tick:
+        preview = render(motion, out / "demo_preview.mp4", video=clip, cue=cue, progress=tick)
+    cj, cm = normalized(cue)
+    return {"input": str(clip), "keypoints": str(kp), "prompt": DEMO_PROMPT, "seconds": motion.seconds,
+            "frames": motion.num_frames, "written": str(path), "cue": str(out / "demo_cue.npz"),
+            "preview": preview, "extraction": {k: v for k, v in info.items() if k != "cue"},
+            "metrics": compute_metrics(motion.joints(), FPS, cj, cm)}
 
 
 def cmd_roundtrip(args) -> dict:

@@ -25,8 +25,8 @@ FG_WEIGHT = 10.0
 class HeadConfig:
     num_keypoints: int = 17
     input_size: int = 128
-    widths: tuple[int, ...] = (24, 48, 96, 160)  # stem (S/2), S/4, S/8, S/16 ... the last is S/32
-    blocks: tuple[int, ...] = (1, 2, 2, 2)
+    widths: tuple[int, ...] = (16, 32, 64, 128)  # stem (S/2), S/4, S/8, S/16 ... the last is S/32
+    blocks: tuple[int, ...] = (1, 1, 2, 1)
 
     def to_dict(self) -> dict:
         d = asdict(self)
