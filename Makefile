@@ -72,6 +72,7 @@ bench: $(VENV)/.full
 	$(PY) -m anyact_export.bench --json results/bench_base.json
 	$(PY) -m anyact_export.bench_vfe --seconds 10 --threads 2
 	$(PY) -m anyact_export.bench_e2e --seconds 10 --json results/bench_e2e.json
+	$(PY) -m anyact_runtime.server.bench --jobs 10 --json results/bench_server.json
 
 # ---- motion condition learning (issue 4) ------------------------------------------------
 .PHONY: condition-data train-adapter1 train-adapter2 train-ablations export-condition eval

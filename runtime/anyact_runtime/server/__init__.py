@@ -1,0 +1,81 @@
+"""``anyact serve``: a CPU batch server around the one runtime core.
+
+HTTP (standard library) on 127.0.0.1 by default; jobs persist in SQLite (WAL) + files under
+``--data``; worker processes (spawn) hold the ONNX sessions and run the jobs. See
+``docs/server.md`` and ``GET /api``.
+
+Wiring into the main CLI::
+
+    from anyact_runtime.server import add_cli
+    add_cli(subparsers)          # registers `serve`, with set_defaults(func=run)
+
+``python -m anyact_runtime.server [flags]`` runs the same thing stand-alone.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+__all__ = ["add_cli", "add_arguments", "run", "main", "settings_from_args", "default_workers"]
+
+
+def default_workers() -> int:
+    return max(1, (os.cpu_count() or 2) // 2)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: loopback only)")
+    p.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0 = any free port)")
+    p.add_argument("--workers", type=int, default=default_workers(),
+                   help=f"worker processes (default: cores // 2 = {default_workers()})")
+    p.add_argument("--queue", type=int, default=32, help="max queued jobs; beyond it POST /jobs answers 429 (default 32)")
+    p.add_argument("--data", default="./anyact_jobs", help="directory of the job database and files (default ./anyact_jobs)")
+    p.add_argument("--job-timeout", type=float, default=300.0, help="seconds a job may run before it is failed (default 300)")
+    p.add_argument("--max-upload-mb", type=float, default=50.0, help="max request body in MB (default 50)")
+    p.add_argument("--max-seconds", type=float, default=60.0, help="max video duration in seconds (default 60)")
+    p.add_argument("--verbose", action="store_true", help="log every request and job")
+    return p
+
+
+def settings_from_args(args):
+    from .app import Settings
+    return Settings(host=args.host, port=args.port, workers=args.workers, queue=args.queue, data=args.data,
+                    job_timeout=args.job_timeout, max_upload_mb=args.max_upload_mb, max_seconds=args.max_seconds,
+                    verbose=bool(getattr(args, "verbose", False)))
+
+
+def run(args) -> None:
+    """Run the server until SIGINT/SIGTERM (the ``func`` of ``anyact serve``). A bad flag, a
+    data directory in use by another server or a port that cannot be bound raise ValueError
+    (the CLI prints it and exits 2)."""
+    from .app import serve
+    settings = settings_from_args(args)
+    settings.check()
+    try:
+        serve(settings)
+    except RuntimeError as e:
+        raise ValueError(str(e)) from None
+    return None
+
+
+def main(argv=None) -> int:
+    """``python -m anyact_runtime.server``: exit 0 after SIGINT/SIGTERM, 2 on a bad flag."""
+    ap = add_arguments(argparse.ArgumentParser(prog="python -m anyact_runtime.server",
+                                               description="AnyAct HTTP batch server"))
+    try:
+        run(ap.parse_args(argv))
+    except ValueError as e:
+        print(f"anyact serve: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def add_cli(subparsers, parents=()) -> argparse.ArgumentParser:
+    """Register ``serve`` on an argparse subparsers object (``set_defaults(func=run)``)."""
+    p = subparsers.add_parser("serve", parents=list(parents),
+                              help="run the HTTP batch server (jobs in SQLite, CPU worker processes)",
+                              description="Serve AnyAct over HTTP: POST /jobs, GET /jobs/{id}, a browser page at /.")
+    add_arguments(p)
+    p.set_defaults(func=run)
+    return p

@@ -1,0 +1,763 @@
+"""The HTTP side of ``anyact serve``: a standard-library ThreadingHTTPServer answering JSON.
+
+Submitting a job (``POST /jobs``) streams the upload into ``<data>/tmp/<random>/`` (limits
+enforced while reading), validates everything (options, text, the video via ``probe``, a cue
+via ``Cue.load``, keypoints via ``load_keypoints``), moves the directory to
+``<data>/jobs/<id>/input`` and inserts the queued row: a 202 means the job is on disk and in
+the database. The work itself happens in the worker processes (:mod:`.worker`).
+See ``api.txt`` (``GET /api``) for the endpoints.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import re
+import shutil
+import signal
+import sys
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import parse_qsl, urlsplit
+
+from . import validate as V
+from .jobs import STATUSES, JobStore, fsync_dir
+from .multipart import BodyReader, FieldRule, HttpError, boundary_of, parse_header_params, parse_multipart
+from .worker import WorkerPool
+
+STATIC = Path(__file__).resolve().parent / "static"
+STATIC_FILES = {"index.html": "text/html; charset=utf-8", "app.js": "text/javascript; charset=utf-8",
+                "style.css": "text/css; charset=utf-8"}
+API_TEXT = Path(__file__).resolve().parent / "api.txt"
+DOWNLOADS = {"result.bvh": "application/octet-stream", "preview.mp4": "video/mp4",
+             "preview.avi": "video/x-msvideo", "preview.gif": "image/gif", "cue.npz": "application/octet-stream"}
+JOB_ID = re.compile(r"^[0-9a-f]{32}$")
+MAX_CONNECTIONS = 64
+VALIDATION_SLOTS = 2
+VERSION = "0.1.0"
+
+
+@dataclass
+class Settings:
+    host: str = "127.0.0.1"
+    port: int = 8765
+    workers: int = max(1, (os.cpu_count() or 2) // 2)
+    queue: int = 32
+    data: str = "./anyact_jobs"
+    job_timeout: float = 300.0
+    max_upload_mb: float = 50.0
+    max_seconds: float = 60.0
+    verbose: bool = False
+
+    @property
+    def max_upload_bytes(self) -> int:
+        return int(self.max_upload_mb * 1024 * 1024)
+
+    def check(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"--port must be in 0..65535, got {self.port}")
+        for name, lo in (("workers", 1), ("queue", 1)):
+            if getattr(self, name) < lo:
+                raise ValueError(f"--{name} must be >= {lo}, got {getattr(self, name)}")
+        for name in ("job_timeout", "max_upload_mb", "max_seconds"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
+
+
+class ServerContext:
+    def __init__(self, settings: Settings, data: Path, store: JobStore, pool: WorkerPool | None):
+        self.settings, self.data, self.store, self.pool = settings, data, store, pool
+        self.started = time.time()
+        self.validation = threading.BoundedSemaphore(VALIDATION_SLOTS)
+        self.model_seconds = V.model_max_seconds()
+
+
+class AnyActHTTPServer(ThreadingHTTPServer):
+    daemon_threads = True
+    allow_reuse_address = True
+    request_queue_size = 128
+
+    def __init__(self, address, ctx: ServerContext):
+        self.ctx = ctx
+        self._active = 0
+        self._active_lock = threading.Lock()
+        super().__init__(address, Handler)
+
+    def process_request(self, request, client_address):
+        with self._active_lock:
+            busy = self._active >= MAX_CONNECTIONS
+            if not busy:
+                self._active += 1
+        if busy:
+            try:
+                body = json.dumps({"error": "the server is busy (too many open connections); retry shortly",
+                                   "status": 503}).encode()
+                request.sendall(b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
+                                b"Retry-After: 1\r\nConnection: close\r\nContent-Length: "
+                                + str(len(body)).encode() + b"\r\n\r\n" + body)
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        super().process_request(request, client_address)
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            with self._active_lock:
+                self._active -= 1
+
+
+def _retry_after(ctx: ServerContext) -> int:
+    mean = ctx.store.mean_run_seconds() or 2.0
+    queued = ctx.store.count("queued")
+    return int(max(1, min(300, round(queued * mean / max(1, ctx.settings.workers)))))
+
+
+class Handler(BaseHTTPRequestHandler):
+    protocol_version = "HTTP/1.1"
+    default_request_version = "HTTP/1.0"  # so even an unparseable request gets a status line
+    server_version = "anyact/" + VERSION
+    timeout = 60  # seconds a read may stall before the request is dropped
+
+    # --- plumbing -------------------------------------------------------------------------
+    @property
+    def ctx(self) -> ServerContext:
+        return self.server.ctx
+
+    def log_message(self, format, *args):
+        if self.ctx.settings.verbose:
+            sys.stderr.write("[anyact http] %s - %s\n" % (self.address_string(), format % args))
+
+    def send_error(self, code, message=None, explain=None):
+        """Errors from the standard library's request parsing, as JSON too."""
+        try:
+            text = message or HTTPStatus(code).phrase
+        except ValueError:
+            text = message or "error"
+        self.close_connection = True
+        if code == 501 and self.command:
+            code, text = 405, f"method {self.command[:20]!r} is not supported"
+        self._send_json(code, {"error": text, "status": code})
+
+    def __getattr__(self, name):
+        if name.startswith("do_"):  # any other method: JSON 405 (or 404 for unknown paths)
+            return self._dispatch
+        raise AttributeError(name)
+
+    def do_GET(self):
+        self._dispatch()
+
+    def do_HEAD(self):
+        self._dispatch()
+
+    def do_POST(self):
+        self._dispatch()
+
+    def do_DELETE(self):
+        self._dispatch()
+
+    def handle_expect_100(self):
+        """``Expect: 100-continue``: refuse an oversize upload before the client sends it."""
+        cl = (self.headers.get("Content-Length") or "").strip()
+        limit = self.ctx.settings.max_upload_bytes
+        if self.command == "POST" and cl.isdigit() and len(cl) <= 18 and int(cl) > limit:
+            self.close_connection = True
+            self._error(HttpError(413, f"the upload ({int(cl)} bytes) is larger than the server's limit of "
+                                       f"{self.ctx.settings.max_upload_mb:g} MB (--max-upload-mb)"))
+            return False
+        return super().handle_expect_100()
+
+    def _send(self, status: int, body: bytes, ctype: str, headers: dict | None = None,
+              head_only: bool = False) -> None:
+        reader = getattr(self, "_body", None)
+        if reader is not None and not reader.complete:
+            self.close_connection = True  # unread request bytes: this connection cannot be reused
+        self.send_response(status)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("Cache-Control", "no-store")
+        for k, v in (headers or {}).items():
+            self.send_header(k, str(v))
+        if self.close_connection:
+            self.send_header("Connection", "close")
+        self.end_headers()
+        if not head_only and self.command != "HEAD":
+            try:
+                self.wfile.write(body)
+            except (BrokenPipeError, ConnectionResetError):
+                self.close_connection = True
+
+    def _send_json(self, status: int, obj, headers: dict | None = None) -> None:
+        body = (json.dumps(obj, indent=1) + "\n").encode()
+        self._send(status, body, "application/json", headers)
+
+    def _error(self, e: HttpError) -> None:
+        obj = {"error": e.message, "status": e.status}
+        if e.field:
+            obj["field"] = e.field
+        self._send_json(e.status, obj, e.headers)
+
+    def _has_body(self) -> bool:
+        return bool(self.headers.get("Transfer-Encoding")) or self.headers.get("Content-Length", "0").strip() not in ("", "0")
+
+    def _dispatch(self) -> None:
+        body = self._body = None
+        try:
+            method = self.command
+            try:
+                parts = urlsplit(self.path)
+            except ValueError:
+                raise HttpError(400, "malformed request target") from None
+            path = parts.path
+            route, allowed = self._route(path)
+            if route is None:
+                raise HttpError(404, f"no such endpoint {path[:100]!r}; GET /api describes the API")
+            if method not in allowed:
+                raise HttpError(405, f"method {method[:20]} is not allowed on {path[:100]}; allowed: "
+                                     f"{', '.join(allowed)}", headers={"Allow": ", ".join(allowed)})
+            if method in ("GET", "HEAD", "DELETE") or route[0] == "cancel":
+                if self._has_body():
+                    self.close_connection = True  # an unexpected body is not read
+            try:
+                query = parse_qsl(parts.query, keep_blank_values=True, strict_parsing=bool(parts.query),
+                                  max_num_fields=20)
+            except ValueError as e:
+                raise HttpError(400, f"malformed query string: {e}") from None
+            kind, arg = route
+            if method == "POST" and kind in ("jobs", "probe"):
+                body = self._body = self._body_reader()
+            getattr(self, "h_" + kind)(arg, dict(query), body)
+        except HttpError as e:
+            if body is None and self._has_body():
+                self.close_connection = True
+                te = (self.headers.get("Transfer-Encoding") or "").strip().lower()
+                cl = (self.headers.get("Content-Length") or "").strip()
+                if te == "chunked":
+                    body = BodyReader(self.rfile, None, True, 1 << 62, "")
+                elif cl.isdigit() and len(cl) <= 18:
+                    body = BodyReader(self.rfile, int(cl), False, 1 << 62, "")
+            if body is not None and not body.complete:
+                self.close_connection = True
+            self._error(e)
+            if body is not None and not body.complete:
+                # read (and discard) a bounded amount so the client gets to read our answer
+                # instead of a connection reset; nothing of it is stored
+                self._drain(body)
+        except (BrokenPipeError, ConnectionResetError):
+            self.close_connection = True
+        except Exception as e:  # a bug: answer 500, keep serving
+            import traceback
+            sys.stderr.write(f"[anyact http] internal error on {self.command} {self.path[:200]}\n{traceback.format_exc()}")
+            self.close_connection = True
+            try:
+                self._send_json(500, {"error": f"internal server error: {type(e).__name__}", "status": 500})
+            except OSError:
+                pass
+
+    def _drain(self, body: BodyReader) -> None:
+        try:
+            self.connection.settimeout(2.0)
+            body.drain(16 * 1024 * 1024)
+        except OSError:
+            pass
+
+    def _route(self, path: str):
+        if path == "/":
+            return ("static", "index.html"), ("GET", "HEAD")
+        if path.startswith("/static/"):
+            name = path[len("/static/"):]
+            return (("static", name) if name in STATIC_FILES else None), ("GET", "HEAD")
+        if path == "/health":
+            return ("health", None), ("GET", "HEAD")
+        if path == "/api":
+            return ("api", None), ("GET", "HEAD")
+        if path in ("/jobs", "/jobs/"):
+            return ("jobs", None), ("GET", "HEAD", "POST")
+        if path == "/probe":
+            return ("probe", None), ("POST",)
+        m = re.fullmatch(r"/jobs/([^/]{1,200})(?:/([^/]{1,100}))?", path)
+        if m:
+            job, sub = m.group(1), m.group(2)
+            if sub is None:
+                return ("job", job), ("GET", "HEAD", "DELETE")
+            if sub == "cancel":
+                return ("cancel", job), ("POST",)
+            if sub in DOWNLOADS:
+                return ("download", (job, sub)), ("GET", "HEAD")
+            return None, ()
+        return None, ()
+
+    # --- bodies ---------------------------------------------------------------------------
+    def _body_reader(self) -> BodyReader:
+        s = self.ctx.settings
+        te = self.headers.get("Transfer-Encoding")
+        cl = self.headers.get("Content-Length")
+        limit = s.max_upload_bytes
+        limit_text = f"{s.max_upload_mb:g} MB (--max-upload-mb)"
+        if te is not None:
+            if te.strip().lower() != "chunked":
+                self.close_connection = True
+                raise HttpError(400, f"Transfer-Encoding {te[:40]!r} is not supported (only chunked)")
+            if cl is not None:
+                self.close_connection = True
+                raise HttpError(400, "give either Content-Length or Transfer-Encoding: chunked, not both")
+            return BodyReader(self.rfile, None, True, limit, limit_text)
+        if cl is None:
+            self.close_connection = True
+            raise HttpError(411, "Content-Length is required (or Transfer-Encoding: chunked)")
+        if not cl.strip().isdigit() or len(cl.strip()) > 18:
+            self.close_connection = True
+            raise HttpError(400, f"malformed Content-Length {cl[:40]!r}")
+        n = int(cl)
+        if n > limit:
+            self.close_connection = True
+            raise HttpError(413, f"the upload ({n} bytes) is larger than the server's limit of {limit_text}")
+        return BodyReader(self.rfile, n, False, limit, limit_text)
+
+    def _content_type(self) -> tuple[str, str]:
+        raw = self.headers.get("Content-Type")
+        if not raw:
+            raise HttpError(415, "Content-Type is missing: send multipart/form-data (or application/json "
+                                 "for a text-only job)")
+        try:
+            main, _ = parse_header_params(raw)
+        except ValueError as e:
+            raise HttpError(400, f"malformed Content-Type header: {e}") from None
+        return main, raw
+
+    # --- endpoints ------------------------------------------------------------------------
+    def h_static(self, name, query, body):
+        data = (STATIC / name).read_bytes()
+        self._send(200, data, STATIC_FILES[name], {
+            "Content-Security-Policy": "default-src 'self'; media-src 'self' blob:; img-src 'self' blob: data:; "
+                                       "style-src 'self'; script-src 'self'; connect-src 'self'"})
+
+    def h_api(self, name, query, body):
+        self._send(200, API_TEXT.read_bytes(), "text/plain; charset=utf-8")
+
+    def h_health(self, arg, query, body):
+        ctx = self.ctx
+        workers = ctx.store.workers()
+        ready = sum(1 for w in workers if w["state"] in ("idle", "busy"))
+        notes = {}
+        for w in workers:
+            try:
+                notes = json.loads(w["message"]) if w.get("message") else notes
+            except ValueError:
+                pass
+        counts = ctx.store.counts()
+        status = "ok" if ready > 0 else "starting"
+        self._send_json(200, {
+            "status": status, "version": VERSION, "pid": os.getpid(),
+            "uptime_s": round(time.time() - ctx.started, 1),
+            "workers": {"configured": ctx.settings.workers, "ready": ready,
+                        "restarts": ctx.pool.restarts if ctx.pool else 0,
+                        "list": [{"id": w["id"], "pid": w["pid"], "state": w["state"], "job": w["job"],
+                                  "jobs_done": w["jobs_done"]} for w in workers],
+                        "models": notes},
+            "queue": {**counts, "max_queued": ctx.settings.queue},
+            "limits": {"max_upload_mb": ctx.settings.max_upload_mb, "max_video_seconds": ctx.settings.max_seconds,
+                       "job_timeout_s": ctx.settings.job_timeout, "model_max_seconds": ctx.model_seconds,
+                       "max_text_bytes": V.MAX_TEXT_BYTES},
+        })
+
+    def h_jobs(self, arg, query, body):
+        if self.command == "POST":
+            return self.h_submit(arg, query, body)
+        unknown = sorted(set(query) - {"limit", "offset", "status"})
+        if unknown:
+            raise HttpError(400, f"unknown query parameter(s) {', '.join(map(repr, unknown))}; use limit, offset, status")
+        limit = _qint(query, "limit", 20, 1, 200)
+        offset = _qint(query, "offset", 0, 0, 10**9)
+        status = query.get("status")
+        if status is not None and status not in STATUSES:
+            raise HttpError(400, f"status must be one of {', '.join(STATUSES)}, got {status[:40]!r}", "status")
+        rows, total = self.ctx.store.list(limit, offset, status)
+        nxt = offset + len(rows) if offset + len(rows) < total else None
+        self._send_json(200, {"jobs": [job_view(r, brief=True) for r in rows], "total": total, "limit": limit,
+                              "offset": offset, "next_offset": nxt})
+
+    def _job(self, job_id: str) -> dict:
+        if not JOB_ID.match(job_id):
+            raise HttpError(404, f"no job {job_id[:60]!r}: job ids are 32 lower-case hex characters")
+        row = self.ctx.store.get(job_id)
+        if row is None:
+            raise HttpError(404, f"no job {job_id!r} on this server")
+        return row
+
+    def h_job(self, job_id, query, body):
+        if self.command == "DELETE":
+            return self.h_cancel(job_id, query, body)
+        self._send_json(200, job_view(self._job(job_id)))
+
+    def h_cancel(self, job_id, query, body):
+        row = self._job(job_id)
+        out = self.ctx.store.cancel(job_id)
+        if out is None:
+            raise HttpError(404, f"no job {job_id!r} on this server")
+        before, after = out
+        if after != "cancelled" or before == "cancelled":
+            raise HttpError(409, f"job {job_id} is already {before}: nothing to cancel")
+        self._send_json(200, job_view(self.ctx.store.get(job_id) or row))
+
+    def h_download(self, arg, query, body):
+        job_id, name = arg
+        row = self._job(job_id)
+        job_dir = self.ctx.data / "jobs" / job_id
+        path = job_dir / name
+        if name == "cue.npz" and not path.is_file() and "cue" in row["spec"].get("inputs", {}):
+            path = job_dir / "input" / "cue.npz"  # the uploaded cue
+        elif row["status"] != "done":
+            msg = f"job {job_id} is {row['status']}"
+            if row["status"] in ("queued", "running"):
+                raise HttpError(409, f"{msg}: {name} is not ready yet (poll GET /jobs/{job_id})")
+            raise HttpError(409, f"{msg}: there is no {name}" + (f" ({row['message']})" if row.get("message") else ""))
+        if not path.is_file():
+            files = (row.get("result") or {}).get("files", [])
+            hint = {"cue.npz": "only video and cue jobs have a cue",
+                    "result.bvh": "the result file is missing on disk"}.get(name, "a preview was not rendered "
+                                                                                  "(options.preview) or is unavailable")
+            raise HttpError(404, f"job {job_id} has no {name}: {hint}; it has {', '.join(files) or 'no files'}")
+        self._send_file(path, DOWNLOADS[name], f"anyact-{job_id[:8]}-{name}")
+
+    def _send_file(self, path: Path, ctype: str, download_name: str) -> None:
+        size = path.stat().st_size
+        start, end, status = 0, size - 1, 200
+        rng = self.headers.get("Range")
+        headers = {"Accept-Ranges": "bytes", "Content-Disposition": f'attachment; filename="{download_name}"'}
+        if ctype.startswith(("video/", "image/")):
+            headers["Content-Disposition"] = f'inline; filename="{download_name}"'
+        if rng:
+            m = re.fullmatch(r"bytes=(\d{0,18})-(\d{0,18})", rng.strip())
+            if not m or (not m.group(1) and not m.group(2)):
+                raise HttpError(416, f"unsupported Range {rng[:60]!r} (one 'bytes=a-b' range)",
+                                headers={"Content-Range": f"bytes */{size}"})
+            if m.group(1):
+                start = int(m.group(1))
+                end = min(int(m.group(2)), size - 1) if m.group(2) else size - 1
+            else:
+                start, end = max(0, size - int(m.group(2))), size - 1
+            if start > end or start >= size:
+                raise HttpError(416, f"Range {rng[:60]!r} is outside the file ({size} bytes)",
+                                headers={"Content-Range": f"bytes */{size}"})
+            status = 206
+            headers["Content-Range"] = f"bytes {start}-{end}/{size}"
+        n = end - start + 1
+        self.send_response(status)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(n))
+        self.send_header("X-Content-Type-Options", "nosniff")
+        for k, v in headers.items():
+            self.send_header(k, v)
+        if self.close_connection:
+            self.send_header("Connection", "close")
+        self.end_headers()
+        if self.command == "HEAD":
+            return
+        with open(path, "rb") as f:
+            f.seek(start)
+            while n > 0:
+                chunk = f.read(min(n, 256 * 1024))
+                if not chunk:
+                    break
+                self.wfile.write(chunk)
+                n -= len(chunk)
+
+    # --- submission -----------------------------------------------------------------------
+    def h_probe(self, arg, query, body: BodyReader):
+        ctype, raw = self._content_type()
+        if ctype != "multipart/form-data":
+            raise HttpError(415, f"POST /probe takes multipart/form-data with a 'video' file, got {ctype!r}")
+        tmp = self._tmpdir()
+        try:
+            parts = parse_multipart(body, boundary_of(raw), {"video": FieldRule(True, body.limit, "upload")},
+                                    tmp, V.check_filename)
+            part = parts.get("video")
+            if part is None or part.size == 0:
+                raise HttpError(400, "POST /probe needs a non-empty 'video' file", "video")
+            target = tmp / V.video_file_name(part.filename)
+            os.replace(part.path, target)
+            label = f"video {part.filename!r}" if part.filename else "video"
+            with self._validation_slot():
+                info = V.check_video(target, label, self.ctx.settings.max_seconds, self.ctx.model_seconds)
+            d = info.to_dict()
+            d.pop("path", None)
+            d["bytes"] = part.size
+            self._send_json(200, d)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    def _tmpdir(self) -> Path:
+        tmp = self.ctx.data / "tmp" / uuid.uuid4().hex
+        tmp.mkdir(parents=True)
+        return tmp
+
+    def _validation_slot(self):
+        sem = self.ctx.validation
+
+        class _Slot:
+            def __enter__(self_):
+                if not sem.acquire(timeout=30):
+                    raise HttpError(503, "the server is busy checking other uploads; retry shortly",
+                                    headers={"Retry-After": "2"})
+
+            def __exit__(self_, *exc):
+                sem.release()
+        return _Slot()
+
+    def _queue_full(self) -> HttpError:
+        ra = _retry_after(self.ctx)
+        return HttpError(429, f"the job queue is full ({self.ctx.settings.queue} jobs waiting, --queue); "
+                              f"retry after about {ra} s", headers={"Retry-After": str(ra)})
+
+    def h_submit(self, arg, query, body: BodyReader):
+        ctx = self.ctx
+        ctype, raw = self._content_type()
+        if ctype not in ("multipart/form-data", "application/json"):
+            raise HttpError(415, f"POST /jobs takes multipart/form-data (fields video or cue, text, keypoints, "
+                                 f"options) or application/json ({{\"text\": ..., \"options\": {{...}}}}); "
+                                 f"got Content-Type {ctype[:60]!r}")
+        if query:
+            raise HttpError(400, "POST /jobs takes no query parameters: put them in the form's 'options' JSON")
+        if ctx.store.count("queued") >= ctx.settings.queue:
+            raise self._queue_full()
+        tmp = self._tmpdir()
+        try:
+            if ctype == "application/json":
+                obj = V.parse_json(body.read_all(V.MAX_OPTIONS_BYTES + V.MAX_TEXT_BYTES * 8, "the JSON body"),
+                                   "the JSON body")
+                if not isinstance(obj, dict):
+                    raise HttpError(400, f"the JSON body must be an object {{\"text\": ..., \"options\": {{...}}}}, "
+                                         f"got {type(obj).__name__}")
+                extra = sorted(set(obj) - {"text", "options"})
+                if extra:
+                    raise HttpError(400, f"unknown key(s) {', '.join(map(repr, extra))} in the JSON body; a JSON "
+                                         f"job has 'text' and 'options' (uploads need multipart/form-data)")
+                text_raw, options_obj, parts = obj.get("text"), obj.get("options"), {}
+                if text_raw is not None and not isinstance(text_raw, str):
+                    raise HttpError(400, f"text must be a string, got {type(text_raw).__name__}", "text")
+            else:
+                rules = {"video": FieldRule(True, body.limit, "video.upload"),
+                         "cue": FieldRule(True, body.limit, "cue.npz"),
+                         "keypoints": FieldRule(False, V.MAX_KEYPOINT_BYTES),
+                         "text": FieldRule(False, V.MAX_TEXT_BYTES),
+                         "options": FieldRule(False, V.MAX_OPTIONS_BYTES)}
+                parts = parse_multipart(body, boundary_of(raw), rules, tmp, V.check_filename)
+                # an empty file input (no file chosen) arrives as filename="" and no bytes
+                for name in ("video", "cue"):
+                    p = parts.get(name)
+                    if p is not None and p.size == 0 and not p.filename:
+                        os.unlink(p.path)
+                        del parts[name]
+                text_raw = bytes(parts["text"].data) if "text" in parts else None
+                options_obj = None
+                if "options" in parts and parts["options"].data.strip():
+                    options_obj = V.parse_json(bytes(parts["options"].data), "options")
+            spec = self._validate(parts, text_raw, options_obj, tmp)
+            job_id = uuid.uuid4().hex
+            job_dir = ctx.data / "jobs" / job_id
+            for p in tmp.iterdir():
+                with open(p, "rb") as f:
+                    os.fsync(f.fileno())
+            job_dir.mkdir(parents=True)
+            os.replace(tmp, job_dir / "input")
+            fsync_dir(job_dir)
+            fsync_dir(job_dir.parent)
+            if not ctx.store.submit(job_id, spec, ctx.settings.queue):
+                shutil.rmtree(job_dir, ignore_errors=True)
+                raise self._queue_full()
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        self._send_json(202, {"id": job_id, "status": "queued", "url": f"/jobs/{job_id}"},
+                        {"Location": f"/jobs/{job_id}"})
+
+    def _validate(self, parts: dict, text_raw, options_obj, tmp: Path) -> dict:
+        ctx = self.ctx
+        text = V.check_text(text_raw)
+        options = V.check_options(options_obj, ctx.model_seconds)
+        inputs: dict = {}
+        video, cue = parts.get("video"), parts.get("cue")
+        if video is not None and cue is not None:
+            raise HttpError(400, "give either a video or a cue, not both", "video")
+        kp_part = parts.get("keypoints")
+        if kp_part is not None and video is None:
+            raise HttpError(400, "keypoints were given without a video: they are clicked on a video's frames",
+                            "keypoints")
+        if video is None and cue is None:
+            if text is None:
+                raise HttpError(400, "nothing to do: give a 'text' prompt, and/or a 'video' file or a 'cue' .npz",
+                                "text")
+            for k in ("stride",):
+                if k in options:
+                    raise HttpError(400, f"options.{k} only applies to a video job", f"options.{k}")
+        else:
+            if "seconds" in options:
+                raise HttpError(400, "options.seconds cannot be used with a video or a cue: its length sets the "
+                                     "motion's", "options.seconds")
+            if cue is not None and "stride" in options:
+                raise HttpError(400, "options.stride only applies to a video job", "options.stride")
+        with self._validation_slot():
+            if video is not None:
+                if video.size == 0:
+                    raise HttpError(400, f"video {video.filename or ''!r} is empty (0 bytes), not a video", "video")
+                target = tmp / V.video_file_name(video.filename)
+                os.replace(video.path, target)
+                label = f"video {video.filename!r}" if video.filename else "video"
+                info = V.check_video(target, label, ctx.settings.max_seconds, ctx.model_seconds)
+                stride = options.get("stride", 1)
+                if stride > info.frame_count:
+                    raise HttpError(400, f"options.stride {stride} is larger than the video's {info.frame_count} "
+                                         f"frames", "options.stride")
+                d = info.to_dict()
+                d.pop("path", None)
+                inputs["video"] = {"file": target.name, "name": _display_name(video.filename),
+                                   "bytes": video.size, "info": d}
+                if kp_part is not None:
+                    kp = V.parse_json(bytes(kp_part.data), "keypoints")
+                    V.check_keypoints(kp, info)
+                    (tmp / "keypoints.json").write_text(json.dumps(kp))
+                    inputs["keypoints"] = {"keyframes": len(kp.get("keyframes", [kp]))
+                                           if isinstance(kp.get("keyframes", None), list) else 1}
+            if cue is not None:
+                if cue.size == 0:
+                    raise HttpError(400, "cue file is empty (0 bytes), not a cue .npz", "cue")
+                label = f"cue {cue.filename!r}" if cue.filename else "cue"
+                c = V.check_cue(cue.path, label, ctx.model_seconds)
+                inputs["cue"] = {"file": "cue.npz", "name": _display_name(cue.filename), "bytes": cue.size,
+                                 "frames": int(c.num_frames), "fps": float(c.fps), "size": [int(v) for v in c.size]}
+        return {"text": text, "options": options, "inputs": inputs, "submitted": time.time()}
+
+
+def _display_name(name: str | None) -> str | None:
+    return name[:120] if name else None
+
+
+def _qint(query: dict, name: str, default: int, lo: int, hi: int) -> int:
+    if name not in query:
+        return default
+    v = query[name]
+    if not re.fullmatch(r"\d{1,10}", v or ""):
+        raise HttpError(400, f"{name} must be an integer in [{lo}, {hi}], got {v[:40]!r}", name)
+    n = int(v)
+    if not lo <= n <= hi:
+        raise HttpError(400, f"{name} must be an integer in [{lo}, {hi}], got {n}", name)
+    return n
+
+
+def job_view(row: dict, brief: bool = False) -> dict:
+    spec = row.get("spec") or {}
+    jid = row["id"]
+    files = {}
+    result = row.get("result") or {}
+    if row["status"] == "done":
+        for name in result.get("files", []):
+            files[name] = f"/jobs/{jid}/{name}"
+    if "cue" in spec.get("inputs", {}):
+        files.setdefault("cue.npz", f"/jobs/{jid}/cue.npz")
+    text = spec.get("text")
+    out = {"id": jid, "status": row["status"], "stage": row.get("stage"),
+           "progress": round(float(row.get("progress") or 0), 3), "message": row.get("message"),
+           "created": row.get("created"), "finished": row.get("finished"), "url": f"/jobs/{jid}"}
+    if brief:
+        out["text"] = text[:80] if text else None
+        out["inputs"] = sorted(spec.get("inputs", {}))
+        return out
+    out.update({"started": row.get("started"), "attempts": row.get("attempts"),
+                "warnings": row.get("warnings") or [], "timings": row.get("timings") or {},
+                "text": text, "options": spec.get("options", {}), "inputs": spec.get("inputs", {}),
+                "result": {k: v for k, v in result.items() if k != "files"} or None, "files": files})
+    if row["status"] in ("queued", "running"):
+        out["elapsed_s"] = round(time.time() - float(row.get("created") or time.time()), 3)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# lifecycle
+# ----------------------------------------------------------------------------------------------
+
+def _lock(data: Path):
+    f = open(data / "server.lock", "a+")
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise RuntimeError(f"another anyact server is already using {data} (server.lock is held)") from None
+    return f
+
+
+def _recover(data: Path, store: JobStore) -> dict:
+    """At start: re-queue what was running, drop half-received uploads and orphan job folders."""
+    requeued = store.requeue_all_running()
+    shutil.rmtree(data / "tmp", ignore_errors=True)
+    (data / "tmp").mkdir()
+    ids = store.all_ids()
+    orphans = 0
+    for d in (data / "jobs").iterdir():
+        if d.name not in ids:  # moved into place but never inserted (crash in between)
+            shutil.rmtree(d, ignore_errors=True)
+            orphans += 1
+        else:
+            shutil.rmtree(d / "work", ignore_errors=True)
+    return {"requeued": len(requeued), "orphans_removed": orphans}
+
+
+def serve(settings: Settings, ready: threading.Event | None = None, stop: threading.Event | None = None) -> int:
+    """Run the server until SIGINT/SIGTERM (or ``stop`` is set). Returns an exit code."""
+    settings.check()
+    data = Path(settings.data).resolve()
+    (data / "jobs").mkdir(parents=True, exist_ok=True)
+    lock = _lock(data)
+    store = JobStore.create(data / "jobs.db")
+    recovered = _recover(data, store)
+    ctx = ServerContext(settings, data, store, None)
+    try:
+        httpd = AnyActHTTPServer((settings.host, settings.port), ctx)
+    except OSError as e:
+        lock.close()
+        raise RuntimeError(f"cannot listen on {settings.host}:{settings.port}: {e.strerror or e}") from None
+    pool = WorkerPool(data, settings.workers, store, job_timeout=settings.job_timeout,
+                      max_seconds=settings.max_seconds, verbose=settings.verbose)
+    ctx.pool = pool
+    pool.start()
+    host, port = httpd.server_address[:2]
+    url = f"http://{host}:{port}/"
+    (data / "server.json").write_text(json.dumps({**asdict(settings), "url": url, "host": host, "port": port,
+                                                  "pid": os.getpid()}))
+    print(f"anyact serve: listening on {url} (data {data}, {settings.workers} worker(s), "
+          f"requeued {recovered['requeued']} job(s))", flush=True)
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        print("anyact serve: WARNING: listening beyond loopback; the server has no authentication", flush=True)
+    stop = stop or threading.Event()
+    installed = []
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            installed.append((sig, signal.signal(sig, lambda *a: stop.set())))
+    t = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.25}, daemon=True, name="http")
+    t.start()
+    if ready is not None:
+        ready.set()
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        print("anyact serve: stopping", flush=True)
+        httpd.shutdown()
+        httpd.server_close()
+        pool.stop()
+        try:
+            (data / "server.json").unlink()
+        except OSError:
+            pass
+        store.close()
+        lock.close()
+        for sig, old in installed:
+            signal.signal(sig, old)
+    return 0

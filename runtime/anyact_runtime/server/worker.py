@@ -1,0 +1,451 @@
+"""Worker processes (multiprocessing, spawn context) and the pool that supervises them.
+
+Each worker imports the runtime once, creates and warms its ONNX sessions at start, then loops:
+claim the oldest queued job from SQLite, run it through the runtime (:func:`~anyact_runtime.
+vfe.extract_cue` for a video, then :func:`~anyact_runtime.generator.generate`), write the files
+under ``work/attempt-N/`` and commit them with :meth:`~.jobs.JobStore.complete` (renames into
+place + the ``done`` row in one transaction). A heartbeat thread extends the job's lease every
+:data:`HEARTBEAT_S` seconds; when the job stops being ours (cancelled, timed out, re-queued)
+the work is abandoned at the next checkpoint and its files are discarded.
+
+The pool (in the server process) re-queues the jobs of a worker that died and starts a new one,
+re-queues jobs whose lease expired, and kills the worker of a job that ran past the job
+timeout (the job is failed with "timeout").
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import os
+import shutil
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .jobs import MAX_ATTEMPTS, JobStore, fsync_dir
+
+LEASE_S = 15.0
+HEARTBEAT_S = 2.0
+POLL_S = 0.15
+DEBUG_DELAY_ENV = "ANYACT_SERVER_DEBUG_DELAY"  # testing hook: seconds to sleep in the "generating" stage
+
+
+@dataclass
+class WorkerConfig:
+    data: str
+    index: int
+    parent_pid: int
+    max_seconds: float
+    lease_s: float = LEASE_S
+    verbose: bool = False
+
+
+class Abandoned(Exception):
+    """The job is no longer ours (cancelled, timed out or re-queued): stop and discard."""
+
+
+def _log(msg: str) -> None:
+    print(f"[anyact worker {os.getpid()}] {msg}", file=sys.stderr, flush=True)
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this process when the server process dies (also after kill -9)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _fsync_file(path: Path) -> None:
+    with open(path, "rb") as f:
+        os.fsync(f.fileno())
+
+
+# ----------------------------------------------------------------------------------------------
+# the runtime calls
+# ----------------------------------------------------------------------------------------------
+
+def _fresh_generator():
+    """The process-wide generator, re-created once if the cue adapter appeared after start."""
+    from .. import generator as gen
+    g = gen.default_generator()
+    if g.cue is None and (g.cue_dir / "mask_transformer_cue.onnx").is_file():
+        gen._default = None
+        g = gen.default_generator()
+    return g
+
+
+def warm() -> dict:
+    """Create every ONNX session this worker will use and run one short generation."""
+    from ..generator import generate
+    t = time.perf_counter()
+    notes = {}
+    g = _fresh_generator()
+    generate(text="a person walks forward", seconds=0.8, seed=0)
+    notes["cue_adapter"] = g.cue is not None
+    try:
+        from ..heads import HEAD_KINDS, KeypointHead
+        for k in HEAD_KINDS:
+            KeypointHead(k)
+        notes["heads"] = True
+    except Exception as e:  # missing heads only matter for video jobs without keypoints
+        notes["heads"] = False
+        notes["heads_error"] = str(e)[:300]
+    notes["warm_s"] = round(time.perf_counter() - t, 3)
+    return notes
+
+
+class _Heartbeat(threading.Thread):
+    def __init__(self, store: JobStore, job: str, worker: str, attempt: int, lease_s: float):
+        super().__init__(daemon=True, name="heartbeat")
+        self.store, self.job, self.worker, self.attempt, self.lease_s = store, job, worker, attempt, lease_s
+        self.stage: str | None = None
+        self.progress: float | None = None
+        self.lost = False
+        self._halt = threading.Event()
+        self._kick = threading.Event()
+
+    def update(self, stage: str | None = None, progress: float | None = None, now: bool = False) -> None:
+        if stage is not None:
+            self.stage = stage
+        if progress is not None:
+            self.progress = progress
+        if now:
+            self._kick.set()
+        if self.lost:
+            raise Abandoned()
+
+    def run(self) -> None:
+        while not self._halt.is_set():
+            try:
+                if not self.store.heartbeat(self.job, self.worker, self.attempt, self.lease_s,
+                                            self.stage, self.progress):
+                    self.lost = True
+                    return
+            except Exception as e:  # a transient db error: try again on the next beat
+                _log(f"heartbeat failed: {e}")
+            self._kick.wait(HEARTBEAT_S)
+            self._kick.clear()
+
+    def stop(self) -> None:
+        self._halt.set()
+        self._kick.set()
+
+
+class _JobProgress:
+    """The runtime's progress protocol (``with p.stage(name, total) as tick: tick(n)``; also a
+    plain ``p(n)`` callable) -> the job's progress in [lo, hi], and a cancellation checkpoint."""
+
+    def __init__(self, hb: "_Heartbeat", lo: float, hi: float, total: int | None = None):
+        self.hb, self.lo, self.hi, self.total, self.done = hb, lo, hi, total, 0
+
+    def _tick(self, n=1, total=None):
+        self.done += n
+        total = total or self.total
+        frac = min(1.0, self.done / total) if total else 0.0
+        self.hb.update(progress=self.lo + (self.hi - self.lo) * frac)
+
+    def __call__(self, n=1):
+        self._tick(n)
+
+    @contextlib.contextmanager
+    def stage(self, name: str, total: int | None = None):
+        self.done = 0
+        yield lambda n=1: self._tick(n, total)
+
+
+def _public_message(exc: BaseException, job_dir: Path) -> str:
+    """The runtime's message without the server's directories (job files -> their names,
+    the model directory -> ``models``)."""
+    from ..text import models_dir
+    msg = str(exc) or type(exc).__name__
+    for p in (str(job_dir / "input") + os.sep, str(job_dir) + os.sep, str(job_dir)):
+        msg = msg.replace(p, "")
+    return msg.replace(str(models_dir()), "models")
+
+
+def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
+    """Run one claimed job; returns its final state as this worker saw it."""
+    from ..cue import Cue
+    from ..errors import AnyActError
+    from ..generator import generate
+
+    job_id, attempt = job["id"], int(job["attempts"])
+    spec = json.loads(job["spec"]) if isinstance(job["spec"], str) else job["spec"]
+    job_dir = Path(cfg.data) / "jobs" / job_id
+    inputs = job_dir / "input"
+    work = job_dir / "work" / f"attempt-{attempt}"
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    opts = dict(spec.get("options") or {})
+    timings: dict[str, float] = {"queued_s": round(float(job["started"]) - float(job["created"]), 3)}
+    warnings: list[str] = []
+    hb = _Heartbeat(store, job_id, worker, attempt, cfg.lease_s)
+    hb.stage = "preparing"
+    hb.start()
+    stage = "preparing"
+    t_job = time.perf_counter()
+
+    def enter(name: str, progress: float) -> float:
+        nonlocal stage
+        stage = name
+        hb.update(stage=name, progress=progress, now=True)
+        return time.perf_counter()
+
+    try:
+        t0 = enter("preparing", 0.02)
+        video = inputs / spec["inputs"]["video"]["file"] if "video" in spec.get("inputs", {}) else None
+        keypoints = None
+        if "keypoints" in spec.get("inputs", {}):
+            keypoints = json.loads((inputs / "keypoints.json").read_text())
+        cue = Cue.load(inputs / "cue.npz") if "cue" in spec.get("inputs", {}) else None
+        if video is not None or cue is not None:
+            _fresh_generator()
+        timings["preparing_s"] = round(time.perf_counter() - t0, 3)
+        files: dict[str, Path] = {}
+        result: dict = {}
+        if video is not None:
+            from ..vfe import extract_cue
+            t0 = enter("extracting", 0.05)
+            cue, info = extract_cue(video, keypoints, stride=int(opts.get("stride", 1)),
+                                    max_seconds=cfg.max_seconds, progress=_JobProgress(hb, 0.05, 0.6))
+            hb.update()
+            cue.save(work / "cue.npz")
+            files["cue.npz"] = work / "cue.npz"
+            result["extract"] = info
+            timings["extracting_s"] = round(time.perf_counter() - t0, 3)
+        t0 = enter("generating", 0.6 if video is not None else 0.1)
+        delay = float(os.environ.get(DEBUG_DELAY_ENV, "0") or 0)
+        end = time.monotonic() + delay
+        while time.monotonic() < end:
+            time.sleep(min(0.05, max(0.0, end - time.monotonic())))
+            hb.update()
+        kwargs = {k: opts[k] for k in ("seconds", "jump_height", "arm_spread", "path", "cond_scale",
+                                        "cue_scale", "steps", "temperature") if opts.get(k) is not None}
+        motion = generate(text=spec.get("text"), seed=int(opts.get("seed", 0)), cue=cue, **kwargs)
+        timings["generating_s"] = round(time.perf_counter() - t0, 3)
+        t0 = enter("writing", 0.9)
+        motion.save_bvh(work / "result.bvh")
+        files["result.bvh"] = work / "result.bvh"
+        timings["writing_s"] = round(time.perf_counter() - t0, 3)
+        result.update({"frames": int(motion.num_frames), "fps": float(motion.fps),
+                       "seconds": round(float(motion.num_frames) / float(motion.fps), 3)})
+        if opts.get("preview"):
+            t0 = enter("preview", 0.93)
+            try:
+                from .. import preview  # optional module: imported lazily
+            except ImportError:
+                warnings.append("preview unavailable: this runtime has no preview renderer "
+                                "(anyact_runtime.preview); the BVH is complete")
+            else:
+                fmt = "gif" if opts["preview"] == "gif" else "mp4"
+                on_preview_frame = _JobProgress(hb, 0.93, 0.99, total=max(1, int(motion.num_frames)))
+                try:
+                    out = work / f"preview.{fmt}"
+                    pinfo = preview.render(motion, out, video=video, cue=cue if video is not None else None,
+                                           size=(480, 360), stride=int(opts.get("stride", 1)),
+                                           progress=on_preview_frame)
+                    written = Path(pinfo.get("path", out)) if isinstance(pinfo, dict) else out
+                    if written.is_file():
+                        name = "preview" + written.suffix.lower()
+                        files[name] = written
+                        result["preview"] = {"file": name, **{k: v for k, v in (pinfo or {}).items()
+                                                              if k != "path" and isinstance(v, (int, float, str, bool))}}
+                        if isinstance(pinfo, dict) and pinfo.get("warning"):
+                            warnings.append(f"preview: {pinfo['warning']}")
+                    else:
+                        warnings.append("preview: the renderer wrote no file")
+                except Abandoned:
+                    raise
+                except AnyActError as e:
+                    warnings.append(f"preview failed: {_public_message(e, job_dir)}")
+                except Exception as e:  # a broken preview never fails the job: the BVH is the product
+                    warnings.append(f"preview failed: {type(e).__name__}: {_public_message(e, job_dir)}")
+            timings["preview_s"] = round(time.perf_counter() - t0, 3)
+        hb.update()
+        for p in files.values():
+            _fsync_file(p)
+        timings["run_s"] = round(time.perf_counter() - t_job, 3)
+        result["files"] = sorted(files)
+
+        def finalize():
+            for name, p in files.items():
+                os.replace(p, job_dir / name)
+            fsync_dir(job_dir)
+
+        ok = store.complete(job_id, worker, attempt, finalize, result, timings, warnings)
+        return "done" if ok else "abandoned"
+    except Abandoned:
+        return "abandoned"
+    except (AnyActError, ValueError) as e:
+        timings["run_s"] = round(time.perf_counter() - t_job, 3)
+        store.fail(job_id, worker, attempt, stage, _public_message(e, job_dir), timings, warnings)
+        return "failed"
+    except Exception as e:
+        _log(f"job {job_id}: internal error\n{traceback.format_exc()}")
+        timings["run_s"] = round(time.perf_counter() - t_job, 3)
+        store.fail(job_id, worker, attempt, stage,
+                   f"internal error in stage {stage}: {type(e).__name__}: {_public_message(e, job_dir)}",
+                   timings, warnings)
+        return "failed"
+    finally:
+        hb.stop()
+        shutil.rmtree(work, ignore_errors=True)
+        try:
+            (job_dir / "work").rmdir()
+        except OSError:
+            pass
+
+
+# ----------------------------------------------------------------------------------------------
+# the worker process
+# ----------------------------------------------------------------------------------------------
+
+class _Stop(BaseException):
+    pass
+
+
+def worker_main(cfg_dict: dict) -> None:
+    cfg = WorkerConfig(**cfg_dict)
+    _die_with_parent()
+    if os.getppid() != cfg.parent_pid:
+        return  # the server died before we were started
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which stops us
+
+    def on_term(signum, frame):
+        raise _Stop()
+
+    signal.signal(signal.SIGTERM, on_term)
+    worker = f"w{cfg.index}-{os.getpid()}"
+    store = JobStore(Path(cfg.data) / "jobs.db")
+    current = None
+    try:
+        store.worker_state(worker, os.getpid(), "warming")
+        try:
+            notes = warm()
+            store.worker_state(worker, os.getpid(), "idle", json.dumps(notes))
+            if cfg.verbose:
+                _log(f"{worker} ready: {notes}")
+        except Exception as e:  # models missing: keep serving, jobs fail with the clear message
+            store.worker_state(worker, os.getpid(), "idle", json.dumps({"warm_error": str(e)[:500]}))
+            _log(f"{worker}: warm-up failed: {e}")
+        while True:
+            if os.getppid() != cfg.parent_pid:
+                return
+            job = store.claim(worker, cfg.lease_s)
+            if job is None:
+                time.sleep(POLL_S)
+                continue
+            current = (job["id"], int(job["attempts"]))
+            state = run_job(store, job, worker, cfg)
+            current = None
+            if cfg.verbose:
+                _log(f"{worker}: job {job['id']} {state}")
+    except _Stop:
+        if current is not None:
+            try:
+                store.release(current[0], worker, current[1])
+            except Exception:
+                pass
+    finally:
+        try:
+            store.forget_worker(worker)
+            store.close()
+        except Exception:
+            pass
+
+
+class WorkerPool:
+    """Starts ``n`` workers and supervises them from a thread of the server process."""
+
+    def __init__(self, data: Path, n: int, store: JobStore, *, job_timeout: float, max_seconds: float,
+                 verbose: bool = False):
+        import multiprocessing as mp
+        self.ctx = mp.get_context("spawn")
+        self.data, self.n, self.store = Path(data), int(n), store
+        self.job_timeout, self.max_seconds, self.verbose = float(job_timeout), float(max_seconds), verbose
+        self.procs: list = [None] * self.n
+        self.deaths: list[list[float]] = [[] for _ in range(self.n)]
+        self.stopping = threading.Event()
+        self._thread = threading.Thread(target=self._supervise, daemon=True, name="worker-pool")
+        self.restarts = 0
+
+    def worker_id(self, i: int) -> str | None:
+        p = self.procs[i]
+        return f"w{i}-{p.pid}" if p is not None and p.pid else None
+
+    def pids(self) -> list[int]:
+        return [p.pid for p in self.procs if p is not None and p.pid]
+
+    def _spawn(self, i: int) -> None:
+        cfg = WorkerConfig(data=str(self.data), index=i, parent_pid=os.getpid(), max_seconds=self.max_seconds,
+                           verbose=self.verbose)
+        p = self.ctx.Process(target=worker_main, args=(asdict(cfg),), name=f"anyact-worker-{i}", daemon=True)
+        p.start()
+        self.procs[i] = p
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _supervise(self) -> None:
+        # all workers are spawned from this (long-lived) thread: PR_SET_PDEATHSIG follows the
+        # thread that created a child
+        for i in range(self.n):
+            self._spawn(i)
+        while not self.stopping.wait(0.25):
+            try:
+                self._tick()
+            except Exception as e:
+                _log(f"supervisor: {e}")
+        self._shutdown()
+
+    def _tick(self) -> None:
+        now = time.time()
+        for i, p in enumerate(self.procs):
+            if p is not None and not p.is_alive():
+                wid = f"w{i}-{p.pid}"
+                jobs = self.store.requeue_worker(wid, f"worker process {p.pid} exited with code {p.exitcode}",
+                                                 MAX_ATTEMPTS)
+                _log(f"supervisor: worker {wid} exited ({p.exitcode}); re-queued {jobs or 'nothing'}")
+                p.join(0)
+                self.procs[i] = None
+                self.deaths[i] = [t for t in self.deaths[i] if now - t < 60] + [now]
+            if self.procs[i] is None and not self.stopping.is_set():
+                if len(self.deaths[i]) >= 5 and now - self.deaths[i][-1] < 5.0:
+                    continue  # crashing in a loop: back off
+                self._spawn(i)
+                self.restarts += 1
+        self.store.requeue_expired(MAX_ATTEMPTS)
+        for job, wid in self.store.time_out(self.job_timeout):
+            for i in range(self.n):
+                if wid is not None and self.worker_id(i) == wid and self.procs[i].is_alive():
+                    _log(f"supervisor: job {job} timed out; killing worker {wid}")
+                    try:
+                        os.kill(self.procs[i].pid, signal.SIGKILL)
+                    except OSError:
+                        pass
+
+    def _shutdown(self, grace: float = 5.0) -> None:
+        """SIGTERM every worker (each hands its running job back to the queue), then SIGKILL
+        what is left. Runs on the supervisor thread: the workers die with the thread that
+        started them (PR_SET_PDEATHSIG)."""
+        for p in self.procs:
+            if p is not None and p.is_alive():
+                p.terminate()
+        deadline = time.time() + grace
+        for p in self.procs:
+            if p is not None:
+                p.join(max(0.0, deadline - time.time()))
+                if p.is_alive():
+                    p.kill()
+                    p.join(1.0)
+
+    def stop(self) -> None:
+        self.stopping.set()
+        self._thread.join(timeout=10.0)

@@ -1,0 +1,226 @@
+"""The browser page, driven by headless Chromium (Selenium, the system chromium + chromedriver):
+upload a clip, scrub to a frame, click keypoints (and drag one to fix it), type the prompt, set
+the guidance scales and edits, submit, wait for the job, download and check the BVH.
+
+Needs the `selenium` package and /usr/bin/chromium + /usr/bin/chromedriver (`make
+browser-deps`); skipped without them outside CI."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+import urllib.request
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.test_server import CUE_MODEL, ServerProcess, bvh_frames
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMEDRIVER = "/usr/bin/chromedriver"
+CHROME_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                "--disable-component-update", "--no-first-run", "--window-size=1200,1400")
+
+
+def _need_browser():
+    missing = []
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        missing.append("the selenium package")
+    for p in (CHROMIUM, CHROMEDRIVER):
+        if not (os.path.exists(p) or shutil.which(Path(p).name)):
+            missing.append(p)
+    if missing:
+        msg = "browser test needs " + ", ".join(missing)
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+def webm_clip(tmp: Path):
+    """The synthetic figure (known joints) rendered, then re-encoded as VP8 WebM: Chromium
+    cannot decode OpenCV's mp4v MP4, and the page shows the clip in an HTML5 video."""
+    from anyact_runtime.synthetic import procedural_figure, render_clip
+    cv2.setNumThreads(1)
+    clip = render_clip(procedural_figure(40, 20.0, sway_m=0.1), tmp / "fig.mp4", fps=20.0, size=(428, 240))
+    cap = cv2.VideoCapture(str(clip.path))
+    out = tmp / "fig.webm"
+    w = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"VP80"), 20.0, (428, 240))
+    assert w.isOpened()
+    n = 0
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        w.write(f)
+        n += 1
+    w.release()
+    cap.release()
+    assert n == 40
+    return out, clip
+
+
+@pytest.fixture
+def browser():
+    _need_browser()
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
+    for a in CHROME_FLAGS:
+        opts.add_argument(a)
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER if os.path.exists(CHROMEDRIVER)
+                                              else shutil.which("chromedriver")), options=opts)
+    driver.set_page_load_timeout(30)
+    yield driver
+    driver.quit()
+
+
+def wait_for(fn, timeout=30.0, what="condition"):
+    deadline = time.time() + timeout
+    last = None
+    while time.time() < deadline:
+        try:
+            last = fn()
+            if last:
+                return last
+        except Exception as e:  # element not there yet
+            last = e
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+
+
+def test_upload_click_submit_download(browser, tmp_path):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    t0 = time.time()
+    clip_path, clip = webm_clip(tmp_path)
+    srv = ServerProcess(tmp_path / "data", workers=1).start()
+    try:
+        d = browser
+        d.get(f"http://127.0.0.1:{srv.port}/")
+        el = lambda i: d.find_element(By.ID, i)  # noqa: E731
+        wait_for(lambda: "ready" in el("health").text, what="the health line")
+        el("video-file").send_keys(str(clip_path))
+        wait_for(lambda: "40 frames" in el("video-info").text, what="the probe")
+        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+
+        # scrub to frame 10 with the keyboard on the range input
+        frame = 10
+        el("frame").click()
+        el("frame").send_keys(Keys.HOME)
+        for _ in range(frame):
+            el("frame").send_keys(Keys.ARROW_RIGHT)
+        wait_for(lambda: el("frame-number").text == str(frame), what="frame 10")
+        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the seek")
+
+        overlay = el("overlay")
+        rect = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.width, r.height];", overlay)
+        w_css, h_css = rect
+        W, H = clip.size
+
+        def offset(x, y):  # native pixels -> offset from the overlay's centre (CSS px)
+            return int(round(x * w_css / W - w_css / 2)), int(round(y * h_css / H - h_css / 2))
+
+        names = [n for n, ok in zip(("root", "head", "l_elbow", "l_wrist", "r_elbow", "r_wrist", "l_knee",
+                                     "l_ankle", "r_knee", "r_ankle"), clip.visible[frame]) if ok][:7]
+        assert len(names) >= 5
+        legend = [li.text for li in d.find_elements(By.CSS_SELECTOR, "#legend button")]
+        assert [t.split()[0] for t in legend] == ["root", "head", "l_elbow", "l_wrist", "r_elbow", "r_wrist",
+                                                  "l_knee", "l_ankle", "r_knee", "r_ankle"]
+        want = {}
+        for k, name in enumerate(names):
+            x, y = clip.point(frame, name)
+            dx, dy = offset(x, y)
+            el(f"joint-{name}").click()
+            if k == 0:  # misplace the first one, then drag it to the right place
+                ActionChains(d).move_to_element_with_offset(overlay, dx + 30, dy).click().perform()
+                ActionChains(d).move_to_element_with_offset(overlay, dx + 30, dy).click_and_hold() \
+                    .move_by_offset(-15, 0).move_by_offset(-15, 0).release().perform()
+            else:
+                ActionChains(d).move_to_element_with_offset(overlay, dx, dy).click().perform()
+            want[name] = (x, y)
+        kp = json.loads(el("points-json").get_attribute("textContent"))
+        assert kp["frame"] == frame and set(kp["points"]) == set(names), kp
+        scale = W / w_css
+        for name, (x, y) in want.items():
+            px, py = kp["points"][name]
+            tol = 1.5 * scale  # WebDriver moves the pointer to whole CSS pixels
+            assert abs(px - x) <= tol and abs(py - y) <= tol, (name, (px, py), (x, y))
+
+        el("text").send_keys("a person does jumping jacks")
+        for i, v in (("cond-scale", "4"), ("cue-scale", "2"), ("jump-height", "1.2"), ("arm-spread", "10")):
+            el(i).clear()
+            el(i).send_keys(v)
+        el("submit").click()
+        wait_for(lambda: el("job-id").text not in ("", "–"), what="the job id")
+        job_id = el("job-id").text
+        final = wait_for(lambda: el("status").get_attribute("data-status") in ("done", "failed", "cancelled")
+                         and el("status").get_attribute("data-status"), timeout=120, what="the job")
+        job = srv.json("GET", f"/jobs/{job_id}")[1]
+        assert job["options"] == {"seed": 0, "cond_scale": 4, "cue_scale": 2, "jump_height": 1.2, "arm_spread": 10}
+        assert job["inputs"]["video"]["info"]["frame_count"] == 40 and job["inputs"]["keypoints"]["keyframes"] == 1
+        if final == "failed" and not CUE_MODEL.is_file() and not os.environ.get("CI"):
+            msg = el("message").text
+            assert "mask_transformer_cue.onnx" in msg, msg  # the page shows the clear reason
+            pytest.skip("the flow works up to generation; the cue adapter is not exported yet: " + msg[:120])
+        assert final == "done", el("message").text
+        href = wait_for(lambda: el("download-bvh").get_attribute("href"), what="the download link")
+        assert href.endswith(f"/jobs/{job_id}/result.bvh")
+        with urllib.request.urlopen(href, timeout=30) as r:
+            data = r.read()
+        assert bvh_frames(data, tmp_path) == job["result"]["frames"] == 40
+        assert job["result"]["extract"]["path"] == "track"
+
+        # the same request through the runtime directly gives the same bytes
+        from anyact_runtime.generator import generate
+        m = generate(text="a person does jumping jacks", video=str(clip_path), keypoints=kp, seed=0, cond_scale=4.0,
+                     cue_scale=2.0, jump_height=1.2, arm_spread=10.0)
+        m.save_bvh(tmp_path / "direct.bvh")
+        assert (tmp_path / "direct.bvh").read_bytes() == data
+        assert np.isfinite(m.joints()).all()
+        print(f"\n[browser] flow took {time.time() - t0:.1f} s")
+    finally:
+        srv.stop()
+
+
+def test_text_only_job_with_gif_preview_from_the_page(browser, tmp_path):
+    """No clip: prompt + seconds + preview; the page shows progress, the GIF and the download."""
+    from selenium.webdriver.common.by import By
+    srv = ServerProcess(tmp_path / "data", workers=1).start()
+    try:
+        d = browser
+        d.get(f"http://127.0.0.1:{srv.port}/")
+        el = lambda i: d.find_element(By.ID, i)  # noqa: E731
+        assert el("cond-scale").get_attribute("value") == "4" and el("cue-scale").get_attribute("value") == "2"
+        el("text").send_keys("a person jumps in place")
+        el("seconds").send_keys("1.6")
+        el("seed").clear()
+        el("seed").send_keys("3")
+        el("preview").click()
+        el("submit").click()
+        final = wait_for(lambda: el("status").get_attribute("data-status") in ("done", "failed")
+                         and el("status").get_attribute("data-status"), timeout=90, what="the job")
+        assert final == "done", el("message").text
+        job_id = el("job-id").text
+        job = srv.json("GET", f"/jobs/{job_id}")[1]
+        assert job["options"] == {"seed": 3, "cond_scale": 4, "cue_scale": 2, "seconds": 1.6, "preview": "gif"}
+        href = el("download-bvh").get_attribute("href")
+        with urllib.request.urlopen(href, timeout=30) as r:
+            assert bvh_frames(r.read(), tmp_path) == 32
+        if "preview.gif" in job["files"]:
+            wait_for(lambda: d.execute_script("const i = document.getElementById('preview-img');"
+                                              "return !i.hidden && i.complete && i.naturalWidth > 0;"),
+                     what="the preview GIF")
+        else:
+            assert job["warnings"], job
+        assert float(el("progress").get_attribute("value")) == 1.0
+        wait_for(lambda: job_id[:8] in el("jobs-list").text, what="the recent jobs list")
+    finally:
+        srv.stop()
