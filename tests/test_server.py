@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from anyact_runtime.server.bench import proc_mem_mb
+
 ROOT = Path(__file__).resolve().parents[1]
 FINAL = ("done", "failed", "cancelled")
 CUE_MODEL = ROOT / "models" / "condition" / "mask_transformer_cue.onnx"
@@ -49,17 +51,6 @@ def multipart(fields: list[tuple]) -> tuple[bytes, str]:
     return bytes(out), f"multipart/form-data; boundary={boundary}"
 
 
-def proc_mem_mb(pid: int) -> tuple[float, float]:
-    """(VmRSS, VmHWM) in MB from /proc (0 if the process is gone)."""
-    out = {"VmRSS": 0.0, "VmHWM": 0.0}
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            k = line.split(":", 1)[0]
-            if k in out:
-                out[k] = int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return out["VmRSS"], out["VmHWM"]
 
 
 def pid_alive(pid: int) -> bool:

@@ -455,7 +455,7 @@ def _import_pyrender():
     return pyrender, trimesh
 
 
-def _memoize_programs(renderer) -> None:
+def memoize_programs(renderer) -> None:
     """Make this renderer reuse its compiled shader programs.
 
     pyrender keys its program cache on the current GL context object; under OSMesa PyOpenGL
@@ -526,7 +526,7 @@ class _PyrenderBody:
         self.cam_node = scene.add(self.camera, pose=camera.pose(0))
         self.scene = scene
         self.renderer = pyrender.OffscreenRenderer(self.win[0] * q, self.win[1] * q)
-        _memoize_programs(self.renderer)
+        memoize_programs(self.renderer)
         self.flags = pyrender.RenderFlags.NONE
         try:
             self.renderer.render(scene, flags=self.flags)  # fails here if no GL context can be made

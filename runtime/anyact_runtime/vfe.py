@@ -55,7 +55,7 @@ def route(video, info=None, model_dir=None, heads=None) -> tuple[str, dict]:
     scores = {k: [] for k in heads}
     for _, frame in iter_frames(video, frames=picks.tolist(), info=info):
         for kind, head in heads.items():
-            p, c = head.detect(frame, THRESHOLD)
+            p, c, _ = head.detect(frame, THRESHOLD)
             _, jc = to_cue(p[None], c[None], kind, THRESHOLD)
             scores[kind].append(float(np.median(jc[0])))
     score = {k: float(np.mean(v)) if v else 0.0 for k, v in scores.items()}

@@ -80,7 +80,7 @@ All parts of a figure are merged into one pyrender primitive per material slot (
 hard / occluder), which keeps a render at ~7 ms; a 128 x 128 sample costs ~20-26 ms on one CPU
 core in all (geometry, render, background, degradations), i.e. the default build of 2 x (6000 +
 600) images takes ~5-6 minutes. Under OSMesa pyrender's shader-program cache never hits (see
-:func:`_patch_program_cache`, fixed on our renderer instance) and RGBA read-back is unavailable,
+:func:`anyact_runtime.preview.memoize_programs`, fixed on our renderer instance) and RGBA read-back is unavailable,
 so the figure mask is always taken from the depth buffer.
 
 API
@@ -107,6 +107,7 @@ import cv2
 import numpy as np
 
 from anyact_runtime.keypoint_sets import AP10K, COCO17
+from anyact_runtime.preview import memoize_programs
 from anyact_runtime.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 
 __all__ = ["SynthRenderer", "Sample", "Camera", "Part", "Figure", "SPECIES", "build_dataset",
@@ -1362,26 +1363,6 @@ def _ensure_gl_platform() -> None:
         os.environ["PYOPENGL_PLATFORM"] = "osmesa"
 
 
-def _patch_program_cache(offscreen) -> None:
-    """pyrender keys its shader-program cache on ``OpenGL.contextdata.getContext()``, which under
-    OSMesa is a fresh pointer object every call: the cache never hits and every primitive of every
-    frame recompiles its shaders (~15 ms each) and leaks the program. This renderer owns exactly
-    one context, so key the cache on the shader names and defines only."""
-    cache = getattr(getattr(offscreen, "_renderer", None), "_program_cache", None)
-    if cache is None or not hasattr(cache, "get_program"):
-        return
-    original, memo = cache.get_program, {}
-
-    def get_program(vertex_shader, fragment_shader, geometry_shader=None, defines=None):
-        key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
-        prog = memo.get(key)
-        if prog is None:
-            prog = memo[key] = original(vertex_shader, fragment_shader, geometry_shader, defines)
-        return prog
-
-    cache.get_program = get_program
-
-
 class SynthRenderer:
     """Renders synthetic keypoint samples; owns one pyrender.OffscreenRenderer (reused)."""
 
@@ -1392,7 +1373,7 @@ class SynthRenderer:
         self.width = int(size)
         self.height = int(size if height is None else height)
         self._r = pyrender.OffscreenRenderer(self.width, self.height)
-        _patch_program_cache(self._r)
+        memoize_programs(self._r)  # the OSMesa shader-cache fix, shared with the previews
 
     # -- public API -------------------------------------------------------------------------
     def human(self, joints22: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

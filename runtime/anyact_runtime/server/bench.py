@@ -38,7 +38,7 @@ def _jobs(n: int, seconds: float) -> list[dict]:
     return [{"text": PROMPTS[i % len(PROMPTS)], "options": {"seed": i, "seconds": seconds}} for i in range(n)]
 
 
-def _rss_mb(pid: int) -> tuple[float, float]:
+def proc_mem_mb(pid: int) -> tuple[float, float]:
     """(VmRSS, VmHWM) of a process in MB, 0 if it is gone."""
     out = {"VmRSS": 0.0, "VmHWM": 0.0}
     try:
@@ -91,7 +91,7 @@ def bench_server(n_jobs: int = 10, workers: int | None = None, seconds: float = 
             server_s = time.perf_counter() - t0
             _, body = _request(port, "GET", "/health")
             pids = [proc.pid] + [w["pid"] for w in json.loads(body)["workers"]["list"]]
-            hwm = {str(p): round(_rss_mb(p)[1], 1) for p in pids}
+            hwm = {str(p): round(proc_mem_mb(p)[1], 1) for p in pids}
         finally:
             os.killpg(proc.pid, signal.SIGTERM)
             try:
