@@ -92,8 +92,10 @@ train-adapter2: $(VENV)/.full
 ABL_STEPS ?= 400
 ABL = $(PY) -m anyact_training.train_adapters --stage 2 --steps $(ABL_STEPS) --stage1 runs/adapter1 --threads 1
 train-ablations: $(VENV)/.full
-	$(ABL) --out runs/adapter2_short & p=$$!; $(ABL) --ablation no_l3d && wait $$p
-	$(ABL) --ablation no_ga & p=$$!; $(ABL) --ablation no_lo && wait $$p
+	$(ABL) --out runs/adapter2_short
+	$(ABL) --ablation no_l3d
+	$(ABL) --ablation no_ga
+	$(ABL) --ablation no_lo
 	$(ABL) --ablation ga_frozen
 
 export-condition: $(VENV)/.full
