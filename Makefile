@@ -105,7 +105,7 @@ eval: $(VENV)/.full data
 	$(PY) -m anyact_training.eval_condition --takes 100 --out results/condition.md
 
 # ---- path B of the video feature extractor: synthetic renders -> keypoint heads -> ONNX ------
-.PHONY: render-deps browser-deps vfe-data train-vfe export-vfe demo-clip
+.PHONY: render-deps browser-deps vfe-data train-vfe export-vfe eval-vfe demo-clip
 
 # the shipped demo input (examples/demo_kangaroo.*), rendered by our own code
 demo-clip: $(VENV)/.full render-deps
@@ -131,3 +131,6 @@ train-vfe: $(VENV)/.full
 
 export-vfe: $(VENV)/.full
 	$(PY) -m anyact_export.vfe --runs runs --out models/vfe
+
+eval-vfe: $(VENV)/.full
+	$(PY) -m anyact_training.eval_vfe --shared $(SHARED) --out results/vfe.md

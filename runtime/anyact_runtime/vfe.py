@@ -33,7 +33,11 @@ KEYPOINT_HELP = (
 
 
 class RouterError(AnyActError):
-    """No automatic path is confident enough for this video."""
+    """No automatic path is confident enough for this video (``scores``: per head, if measured)."""
+
+    def __init__(self, message: str, scores: dict | None = None):
+        super().__init__(message)
+        self.scores = scores
 
 
 def _heads(model_dir=None):
@@ -63,7 +67,7 @@ def route(video, info=None, model_dir=None, heads=None) -> tuple[str, dict]:
     if score[best] < ROUTER_MIN_SCORE:
         raise RouterError(f"{video}: neither keypoint head is confident on this clip (scores "
                           + ", ".join(f"{k} {v:.2f}" for k, v in score.items())
-                          + f"; {ROUTER_MIN_SCORE} needed): {KEYPOINT_HELP}")
+                          + f"; {ROUTER_MIN_SCORE} needed): {KEYPOINT_HELP}", scores=score)
     return best, score
 
 
