@@ -1,0 +1,65 @@
+"""The shipped keypoint heads (models/vfe): cards match the graphs, and on freshly rendered
+synthetic images (a seed the training set never used) they find the keypoints; the router sends
+a rendered person to the human head and the shipped kangaroo demo clip to the animal head."""
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from anyact_runtime.heads import THRESHOLD, KeypointHead, decode_heatmaps
+from anyact_runtime.text import models_dir
+
+VFE = models_dir() / "vfe"
+
+
+@pytest.mark.parametrize("kind", ["human", "animal"])
+def test_card_matches_graph(kind):
+    card = json.loads((VFE / f"{kind}.json").read_text())
+    assert hashlib.sha256((VFE / card["graph"]["file"]).read_bytes()).hexdigest() == card["graph"]["sha256"]
+    assert card["training"]["val"]["pck@0.1"] > 0.5
+
+
+@pytest.fixture(scope="module")
+def renders():
+    pytest.importorskip("pyrender")
+    from anyact_runtime.synthetic import procedural_figure
+    from anyact_training.synth_keypoints import SynthRenderer
+    r = SynthRenderer(128)
+    rng = np.random.default_rng(987654)
+    joints = procedural_figure(40, 20.0)
+    human = [r.human(joints[i], rng) for i in range(0, 40, 2)]
+    animal = [r.animal(rng) for _ in range(20)]
+    r.close()
+    return {"human": human, "animal": animal}
+
+
+@pytest.mark.parametrize("kind", ["human", "animal"])
+def test_heads_find_keypoints_on_fresh_renders(kind, renders):
+    from anyact_training.train_keypoints import pck
+    head = KeypointHead(kind)
+    imgs = np.stack([s[0] for s in renders[kind]])
+    kp = np.stack([s[1] for s in renders[kind]])
+    vis = np.stack([s[2] for s in renders[kind]])
+    hm = head.heatmaps(imgs)
+    dec = [decode_heatmaps(h, head.stride) for h in hm]
+    res = pck(np.stack([d[0] for d in dec]), np.stack([d[1] for d in dec]), kp, vis, threshold=THRESHOLD)
+    assert res["pck@0.1"] > 0.5, res
+    assert res["detected"] > 0.5 and res["false_positive"] < 0.5, res
+
+
+def test_router_tells_people_from_animals(tmp_path):
+    import cv2
+
+    from anyact_runtime.cli import DEMO_CLIP, examples_dir
+    from anyact_runtime.synthetic import fit_camera, procedural_figure, render_clip
+    from anyact_runtime.vfe import route
+    cv2.setNumThreads(1)
+    kind, scores = route(examples_dir() / DEMO_CLIP)
+    assert scores["animal"] > scores["human"], scores
+    joints = procedural_figure(30, 30.0)
+    clip = render_clip(joints, tmp_path / "person.mp4", camera=fit_camera(joints, (320, 240), fill=0.8), fps=30.0, size=(320, 240))
+    kind, scores = route(clip.path)
+    assert kind == "human", scores
