@@ -60,13 +60,21 @@ def main(argv=None) -> int:
     ap.add_argument("--base", type=Path, default=Path("runs/mask/best.pt"))
     ap.add_argument("--adapter", type=Path, default=Path("runs/adapter2/best.pt"))
     ap.add_argument("--out", type=Path, default=Path("models/condition"))
+    ap.add_argument("--results", type=Path, default=Path("results/condition.json"), help="make eval's numbers, copied into the card")
     args = ap.parse_args(argv)
     base = load_base(args.base)
     st = torch.load(args.adapter, map_location="cpu", weights_only=False)
     bundle = AdapterBundle(base, 2, st["config"]["ablation"])
     bundle.load_state_dict(st["model"])
     card = {"name": "AnyAct 2D local adapter (2D-LA) on the frozen base", "command": "make export-condition",
+            "data": "Bandai-Namco Research Motion Dataset train split (make data -> make condition-data): each take "
+                    "projected by 4 random virtual cameras, augmented (symmetric limb scaling, rotation, noise, dropout)",
+            "recipe": "stage 1 (make train-adapter1): 3D-LA + 3D-GA, 2000 steps, CE + 0.01 L_O; stage 2 (make "
+                      "train-adapter2): 2D-LA + 3D-GA with 3D-LA frozen, 2000 steps, CE + 0.01 L_O + 10 L_3D; "
+                      "batch 32, AdamW lr 2e-4 cosine, cue dropout 0.1, 3D-GA input dropout 0.3",
             "training": {"steps": st["step"], "val": st["eval"], "config": st["config"]}}
+    if args.results and args.results.exists():
+        card["evaluation"] = {"command": "make eval", **json.loads(args.results.read_text())}
     print(json.dumps(export_cue_graph(args.out, base, bundle.local, card), indent=1))
     return 0
 

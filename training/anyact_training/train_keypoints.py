@@ -1,7 +1,7 @@
 """Train a keypoint head (human COCO-17 or animal AP-10K) on the synthetic renders.
 
     python -m anyact_training.synth_keypoints --processed data/processed --out data/vfe   # the images
-    python -m anyact_training.train_keypoints --kind human  [--steps 2000 --threads 1]
+    python -m anyact_training.train_keypoints --kind human  [--steps 1500 --threads 1]
     python -m anyact_training.train_keypoints --kind animal
 
 Reads data/vfe/{kind}_{train,val}.npz (images (N, S, S, 3) uint8, keypoints (N, 17, 2) px,
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     ap.add_argument("--kind", choices=["human", "animal"], required=True)
     ap.add_argument("--data", type=Path, default=Path("data/vfe"))
     ap.add_argument("--out", type=Path, default=None)
-    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--threads", type=int, default=1)
