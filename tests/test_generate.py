@@ -76,8 +76,14 @@ def test_demo_writes_a_bvh(tmp_path):
     from anyact_runtime.motion import Motion
     m = Motion.load_bvh(tmp_path / "demo.bvh")
     assert m.num_frames == res["frames"] == 100  # the 5 s demo clip at 20 fps
-    assert res["extraction"]["path"] == "track" and res["metrics"]["jd_min"] < 0.5
+    assert res["extraction"]["path"] == "track" and res["extraction"]["valid_share"]["root"] > 0.3
     assert (tmp_path / "demo_cue.npz").is_file() and res["preview"]["frames"] == 100
+    # the cue makes the motion follow the clip: closer to it than the text-only motion
+    from anyact_runtime.cue import Cue, normalized
+    from anyact_runtime.metrics import jd_min
+    cj, cm = normalized(Cue.load(tmp_path / "demo_cue.npz"))
+    text_only = generate(text=res["prompt"], seconds=res["seconds"], seed=0)
+    assert res["metrics"]["jd_min"] < jd_min(text_only.joints(), cj, cm)[0]
 
 
 def test_cli_generate_errors(tmp_path, capsys):
