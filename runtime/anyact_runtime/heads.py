@@ -5,7 +5,8 @@ with a JSON card beside it (input size, keypoint names, training command and val
 
 Graph interface: ``image`` float32 ``(B, 3, S, S)``, RGB in [0, 1] -> ``heatmaps`` float32
 ``(B, 17, S/4, S/4)`` in [0, 1] (a sigmoid); the peak of keypoint k's map is its position and
-its height the keypoint's confidence (trained towards 0 where the keypoint is not visible).
+its height the keypoint's confidence (trained towards 0 where the keypoint is outside the
+image; a keypoint hidden by the body is still located, as COCO labels occluded joints).
 
 Detection on a frame is two passes: the whole frame letterboxed to S x S finds the character,
 then the square crop around its confident keypoints (enlarged by ``CROP_MARGIN``) is run again

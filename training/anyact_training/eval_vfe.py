@@ -41,7 +41,7 @@ def synthetic(head: KeypointHead, data: Path) -> dict:
             p, c = decode_heatmaps(hm, head.stride)
             pts.append(p)
             conf.append(c)
-    return pck(np.stack(pts), np.stack(conf), val["keypoints"], val["visible"], threshold=THRESHOLD)
+    return pck(np.stack(pts), np.stack(conf), val["keypoints"], val["visible"], threshold=THRESHOLD, in_frame=val["in_frame"])
 
 
 def real_clip(heads: dict, video: Path, keypoints: Path) -> dict:
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
              "Command: `python -m anyact_training.eval_vfe` (`make eval-vfe`); heads run through onnxruntime "
              "as shipped (`models/vfe`).\n",
              "## Held-out synthetic renders (data/vfe/*_val.npz)\n",
-             "| head | PCK@0.1 | visible keypoints | detected (conf >= 0.3) | false positives on hidden |",
+             "| head | PCK@0.1 (visible keypoints) | visible keypoints | in-frame keypoints reported (conf >= 0.3) | out-of-frame keypoints reported |",
              "|---|---|---|---|---|"]
     for k, r in syn.items():
         lines.append(f"| {k} | {r['pck@0.1']:.3f} | {r['keypoints']} | {r['detected']:.3f} | {r['false_positive']:.3f} |")

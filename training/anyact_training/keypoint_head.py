@@ -6,7 +6,8 @@ decoder: two nearest-upsampling steps with lateral 1x1 skips back to S/4, then a
 BatchNorm everywhere (folded into the convolutions by the ONNX export in eval mode).
 
 Target: per keypoint, a Gaussian of peak 1 (sigma ``SIGMA`` heatmap cells) at its position if
-it is visible, an all-zero map otherwise, so the peak height doubles as the confidence. Loss:
+it is inside the image (also when hidden by the body, as COCO labels occluded joints), an
+all-zero map otherwise, so the peak height doubles as the confidence. Loss:
 mean squared error with the Gaussian's support weighted up (``1 + FG_WEIGHT * target``).
 """
 from __future__ import annotations

@@ -5,7 +5,8 @@
     python -m anyact_training.train_keypoints --kind animal
 
 Reads data/vfe/{kind}_{train,val}.npz (images (N, S, S, 3) uint8, keypoints (N, 17, 2) px,
-visible (N, 17)); writes runs/keypoints_{kind}/{best,last}.pt (resumable). Augmentation on the
+visible and in_frame (N, 17)); the heatmap targets are the in-frame keypoints (hidden ones
+included); writes runs/keypoints_{kind}/{best,last}.pt (resumable). Augmentation on the
 fly, one affine warp per sample (rotation +-30 deg, scale 0.75-1.25, shift +-12%, horizontal flip
 with the left/right keypoints swapped) applied to image and keypoints alike, plus colour jitter
 and grey-scale. Validation: PCK@0.1 on the held-out renders (`pck`), defined in its docstring.
@@ -33,7 +34,8 @@ def load_split(root: Path, kind: str, split: str) -> dict:
     if not path.exists():
         raise SystemExit(f"{path} missing: run `python -m anyact_training.synth_keypoints` (make vfe-data)")
     z = np.load(path)
-    return {"images": z["images"], "keypoints": z["keypoints"].astype(np.float32), "visible": z["visible"].astype(bool)}
+    return {"images": z["images"], "keypoints": z["keypoints"].astype(np.float32), "visible": z["visible"].astype(bool),
+            "in_frame": z["in_frame"].astype(bool)}
 
 
 def flip_perm(kind: str) -> np.ndarray:
@@ -93,11 +95,12 @@ def predict(model: KeypointNet, images: np.ndarray, batch: int = 64) -> tuple[np
 
 
 def pck(pred: np.ndarray, conf: np.ndarray, kp: np.ndarray, vis: np.ndarray, alpha: float = 0.1,
-        threshold: float = 0.3) -> dict:
+        threshold: float = 0.3, in_frame: np.ndarray | None = None) -> dict:
     """PCK@alpha: over visible ground-truth keypoints, the share predicted within alpha x the
     longer side of the visible keypoints' bounding box (per image). Also: `detected` = share of
-    visible keypoints with confidence >= threshold, `false_positive` = share of non-visible
-    keypoints with confidence >= threshold."""
+    the keypoints the head is trained to report (``in_frame`` if given, else the visible ones)
+    with confidence >= threshold; `false_positive` = share of the others (outside the image)
+    reported anyway."""
     hits, total = 0, 0
     for p, k, v in zip(pred, kp, vis):
         if v.sum() < 2:
@@ -108,9 +111,10 @@ def pck(pred: np.ndarray, conf: np.ndarray, kp: np.ndarray, vis: np.ndarray, alp
         d = np.linalg.norm(p[v] - k[v], axis=1)
         hits += int((d <= alpha * side).sum())
         total += int(v.sum())
+    pos = vis if in_frame is None else in_frame
     return {f"pck@{alpha:g}": hits / max(total, 1), "keypoints": total,
-            "detected": float((conf[vis] >= threshold).mean()) if vis.any() else float("nan"),
-            "false_positive": float((conf[~vis] >= threshold).mean()) if (~vis).any() else float("nan")}
+            "detected": float((conf[pos] >= threshold).mean()) if pos.any() else float("nan"),
+            "false_positive": float((conf[~pos] >= threshold).mean()) if (~pos).any() else float("nan")}
 
 
 def main(argv=None) -> int:
@@ -138,19 +142,21 @@ def main(argv=None) -> int:
     def step_fn(step):
         rng = np.random.default_rng([args.seed, step])
         idx = rng.integers(0, len(train["images"]), args.batch)
-        x, kp, vis = augment(train["images"][idx], train["keypoints"][idx], train["visible"][idx], rng, perm)
+        # targets: every keypoint inside the image, hidden ones too (as COCO labels occluded
+        # joints; the cue's training projections keep self-occluded joints valid as well)
+        x, kp, vis = augment(train["images"][idx], train["keypoints"][idx], train["in_frame"][idx], rng, perm)
         target = gaussian_targets(kp, vis, size, cfg.stride)
         pred = model(x)
         return {"loss": heatmap_loss(pred, target)}
 
     def eval_fn():
-        vi, vk, vv = val["images"], val["keypoints"], val["visible"]
+        vi, vk, vv, vf = val["images"], val["keypoints"], val["visible"], val["in_frame"]
         with torch.no_grad():
             x = torch.from_numpy(vi[:256]).permute(0, 3, 1, 2).float() / 255.0
-            loss = float(heatmap_loss(model(x), gaussian_targets(torch.from_numpy(vk[:256]), torch.from_numpy(vv[:256]),
+            loss = float(heatmap_loss(model(x), gaussian_targets(torch.from_numpy(vk[:256]), torch.from_numpy(vf[:256]),
                                                                  size, cfg.stride)))
         p, c = predict(model, vi)
-        res = pck(p, c, vk, vv)
+        res = pck(p, c, vk, vv, in_frame=vf)
         res.update(val_loss=loss, score=-res["pck@0.1"])
         return res
 
