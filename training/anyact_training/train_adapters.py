@@ -168,7 +168,8 @@ def main(argv=None) -> int:
     config = {"stage": args.stage, "ablation": args.ablation, "transformer": c.to_dict(),
               "lambda_o": lam_o, "lambda_3d": lam_3d, "args": {k: str(v) for k, v in vars(args).items()}}
     final = train_loop(out=out, model=bundle, opt=opt, steps=args.steps, lr=args.lr, warmup=100,
-                       step_fn=step_fn, eval_fn=eval_fn, config=config, eval_every=250)
+                       step_fn=step_fn, eval_fn=eval_fn, config=config,
+                       eval_every=250 if args.steps > 1000 else args.steps)  # short (ablation) runs: once, at the end
     print(json.dumps(final))
     return 0
 
