@@ -9,7 +9,8 @@ visible and in_frame (N, 17)); the heatmap targets are the in-frame keypoints (h
 included); writes runs/keypoints_{kind}/{best,last}.pt (resumable). Augmentation on the
 fly, one affine warp per sample (rotation +-30 deg, scale 0.75-1.25, shift +-12%, horizontal flip
 with the left/right keypoints swapped) applied to image and keypoints alike, plus colour jitter
-and grey-scale. Validation: PCK@0.1 on the held-out renders (`pck`), defined in its docstring.
+and grey-scale. A quarter of each batch are negatives: the other head's renders with all-zero
+targets. Validation: PCK@0.1 on the held-out renders (`pck`), defined in its docstring.
 """
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ from anyact_runtime.keypoint_sets import FLIP_PAIRS, KEYPOINT_SETS
 
 from .common import train_loop
 from .keypoint_head import HeadConfig, KeypointNet, gaussian_targets, heatmap_loss
+
+NEG_SHARE = 0.25
 
 
 def load_split(root: Path, kind: str, split: str) -> dict:
@@ -131,6 +134,10 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     train, val = load_split(args.data, args.kind, "train"), load_split(args.data, args.kind, "val")
+    other = "animal" if args.kind == "human" else "human"
+    # negatives: the other head's renders with all-zero targets, so that a head's confidence
+    # says "this is my kind of character" and the router can compare the two heads
+    neg_train, neg_val = load_split(args.data, other, "train"), load_split(args.data, other, "val")
     size = train["images"].shape[1]
     cfg = HeadConfig(num_keypoints=len(KEYPOINT_SETS[args.kind]), input_size=size)
     model = KeypointNet(cfg)
@@ -144,7 +151,14 @@ def main(argv=None) -> int:
         idx = rng.integers(0, len(train["images"]), args.batch)
         # targets: every keypoint inside the image, hidden ones too (as COCO labels occluded
         # joints; the cue's training projections keep self-occluded joints valid as well)
-        x, kp, vis = augment(train["images"][idx], train["keypoints"][idx], train["in_frame"][idx], rng, perm)
+        imgs, kps, pos = train["images"][idx], train["keypoints"][idx], train["in_frame"][idx].copy()
+        neg = rng.random(args.batch) < NEG_SHARE
+        if neg.any():
+            j = rng.integers(0, len(neg_train["images"]), int(neg.sum()))
+            imgs = imgs.copy()
+            imgs[neg] = neg_train["images"][j]
+            pos[neg] = False
+        x, kp, vis = augment(imgs, kps, pos, rng, perm)
         target = gaussian_targets(kp, vis, size, cfg.stride)
         pred = model(x)
         return {"loss": heatmap_loss(pred, target)}
@@ -157,6 +171,9 @@ def main(argv=None) -> int:
                                                                  size, cfg.stride)))
         p, c = predict(model, vi)
         res = pck(p, c, vk, vv, in_frame=vf)
+        _, cn = predict(model, neg_val["images"][:200])
+        res["other_kind_median_conf"] = float(np.median(np.median(cn, axis=1)))
+        res["own_kind_median_conf"] = float(np.median(np.median(c, axis=1)))
         res.update(val_loss=loss, score=-res["pck@0.1"])
         return res
 
