@@ -51,15 +51,25 @@ def test_heads_find_keypoints_on_fresh_renders(kind, renders):
 
 
 def test_router_tells_people_from_animals(tmp_path):
+    """On the project's own renders (the heads' domain): the kangaroo demo clip goes to the
+    animal head, a clip of rendered people to the human head. (On real footage the heads are far
+    weaker: results/vfe.md.)"""
+    pytest.importorskip("pyrender")
     import cv2
 
     from anyact_runtime.cli import DEMO_CLIP, examples_dir
-    from anyact_runtime.synthetic import fit_camera, procedural_figure, render_clip
+    from anyact_runtime.synthetic import open_writer, procedural_figure
     from anyact_runtime.vfe import route
-    cv2.setNumThreads(1)
+    from anyact_training.synth_keypoints import SynthRenderer
     kind, scores = route(examples_dir() / DEMO_CLIP)
-    assert scores["animal"] > scores["human"], scores
-    joints = procedural_figure(30, 30.0)
-    clip = render_clip(joints, tmp_path / "person.mp4", camera=fit_camera(joints, (320, 240), fill=0.8), fps=30.0, size=(320, 240))
-    kind, scores = route(clip.path)
-    assert kind == "human", scores
+    assert kind == "animal" and scores["animal"] > scores["human"], scores
+    r = SynthRenderer(256)
+    rng = np.random.default_rng(4242)
+    joints = procedural_figure(8, 10.0)
+    writer, path = open_writer(tmp_path / "people.mp4", 10.0, (256, 256))
+    for j in joints:
+        writer.write(cv2.cvtColor(r.human(j, rng)[0], cv2.COLOR_RGB2BGR))
+    writer.release()
+    r.close()
+    kind, scores = route(path)
+    assert kind == "human" and scores["human"] > scores["animal"], scores
