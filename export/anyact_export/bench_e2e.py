@@ -34,6 +34,7 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
     import cv2
 
     from anyact_runtime.features import FPS, features_to_motion
+    from anyact_runtime.errors import AnyActError
     from anyact_runtime.generator import SampleOptions, default_generator, generate
     from anyact_runtime.heads import HeadError, KeypointHead
     from anyact_runtime.skeleton import CUE_JOINT_NAMES
@@ -56,8 +57,21 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
             paths["human head"] = {"keypoints": None, "path": "human"}
         except HeadError as e:
             res["heads"] = f"skipped: {e}"
+        track_cue = None
         for name, kw in paths.items():
-            t_vfe, (cue, _) = _best(lambda: extract_cue(clip.path, kw["keypoints"], path=kw["path"]), repeats)
+            try:
+                t_vfe, (cue, _) = _best(lambda: extract_cue(clip.path, kw["keypoints"], path=kw["path"]), repeats)
+            except AnyActError as e:
+                # the head ran on every frame but found no root on this (OpenCV-drawn) figure:
+                # time the head stage alone and generate from the tracked cue
+                from anyact_runtime.heads import detect_clip
+                from anyact_runtime.video import iter_frames
+                head = KeypointHead(kw["path"])
+                t_vfe, _ = _best(lambda: detect_clip(head, (f for _, f in iter_frames(clip.path)), fps), repeats)
+                res.setdefault("notes", []).append(f"{name}: {str(e).split(':')[1].strip()} (head stage timed "
+                                                   f"alone; generation from the tracked cue)")
+                cue, kw = track_cue, {"keypoints": kp, "path": "auto"}
+            track_cue = track_cue or cue
             t_text, vec = _best(lambda: gen.text_vector(text), repeats)
             feat = gen.cue_features(cue)
             opts = SampleOptions()
@@ -76,6 +90,8 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
                     print(f"  {k:28s} {v * 1000:9.1f} ms")
             print(f"  generate(video=...) {t_call:.2f} s against the target <= 5 s: "
                   f"{'met' if t_call <= 5 else 'MISSED'}")
+        for note in res.get("notes", []):
+            print("  note:", note)
     return res
 
 

@@ -60,6 +60,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("results/condition.md"))
+    ap.add_argument("--methods", default=None, help="comma-separated subset, e.g. b,g (default: all; (a) always runs)")
+    ap.add_argument("--cue-scale", type=float, default=2.0, help="the cue guidance scale (the runtime's default 2)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     base = load_base(args.runs / "mask" / "best.pt")
@@ -71,8 +73,9 @@ def main(argv=None) -> int:
     fs = FeatureSet(args.data, "test")
     cs = ConditionSet(args.tokens, args.condition, "test")
     adapters, missing, trained = {}, [], {"a": "-"}
+    wanted = set(args.methods.split(",")) if args.methods else set(METHODS)
     for key, (_, run) in METHODS.items():
-        if run is None:
+        if run is None or key not in wanted:
             continue
         path = args.runs / run / "best.pt"
         if not path.exists():
@@ -85,7 +88,7 @@ def main(argv=None) -> int:
         trained[key] = f"stage {s['config']['stage']}: {s['config']['args']['steps']} (best {s['step']})"
     rng = np.random.default_rng(args.seed)
     order = rng.permutation(len(fs))[: args.takes]
-    rows = {k: [] for k in METHODS if k == "a" or k in adapters}
+    rows = {k: [] for k in METHODS if k == "a" or k in adapters}  # (a), the reference, always
     rhythm = {k: [] for k in rows}
     for count, i in enumerate(order):
         name = fs.names[i]
@@ -104,7 +107,7 @@ def main(argv=None) -> int:
             draws = np.random.default_rng([args.seed, count, 7])
             kw = {}
             if key != "a":
-                kw = {"adapter": adapters[key], "cue": feat3d if key == "g" else feat2d}
+                kw = {"adapter": adapters[key], "cue": feat3d if key == "g" else feat2d, "cue_scale": args.cue_scale}
             tokens = reference_tokens(base, residual, text, n_tok, lambda s: draws.random(s), **kw)
             with torch.no_grad():
                 out = tok.decode(torch.from_numpy(tokens)[None])[0].numpy() * fs.std + fs.mean
@@ -125,7 +128,8 @@ def main(argv=None) -> int:
         summary[key] = mean
     a = summary["a"]
     lines = [f"# Motion condition learning — evaluation\n",
-             f"Command: `python -m anyact_training.eval_condition --takes {args.takes} --seed {args.seed}` "
+             f"Command: `python -m anyact_training.eval_condition --takes {args.takes} --seed {args.seed}"
+             f"{' --methods ' + args.methods if args.methods else ''}{' --cue-scale %g' % args.cue_scale if args.cue_scale != 2 else ''}` "
              f"({len(order)} test takes, seeded camera, augmentation off, same seed per method).\n",
              "| method | steps | JD-Min | JD-Min / (a) | Jitter | R-Jitter | FSR | R-FSR | FFL | R-FFL | FSD | R-FSD | rhythm within 10% |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
