@@ -71,7 +71,7 @@ eval-base: $(VENV)/.full data runs/evaluator/best.pt
 bench: $(VENV)/.full
 	$(PY) -m anyact_export.bench --json results/bench_base.json
 	$(PY) -m anyact_export.bench_vfe --seconds 10 --threads 2
-	$(PY) -m anyact_export.bench_e2e --seconds 10 --json results/bench_e2e.json
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_export.bench_e2e --seconds 10 --json results/bench_e2e.json
 	$(PY) -m anyact_runtime.server.bench --jobs 10 --json results/bench_server.json
 
 # ---- motion condition learning (issue 4) ------------------------------------------------

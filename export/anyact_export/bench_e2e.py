@@ -92,6 +92,17 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
                   f"{'met' if t_call <= 5 else 'MISSED'}")
         for note in res.get("notes", []):
             print("  note:", note)
+        # previews of the last motion, 480x360, per frame, each backend
+        from anyact_runtime.preview import render
+        res["preview_ms_per_frame"] = {}
+        for backend in ("opencv", "pyrender"):
+            try:
+                t, r = _best(lambda: render(m2, Path(tmp) / f"p_{backend}.mp4", backend=backend), 1)
+            except Exception as e:  # no GL context here: say so, keep going
+                res["preview_ms_per_frame"][backend] = f"unavailable: {e}"
+                continue
+            res["preview_ms_per_frame"][backend] = round(1000 * t / r["frames"], 1)
+            print(f"[preview] {backend}: {1000 * t / r['frames']:.1f} ms per 480x360 frame ({r['frames']} frames, setup included)")
     return res
 
 
