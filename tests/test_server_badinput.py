@@ -13,33 +13,23 @@ import cv2
 import numpy as np
 import pytest
 
+from tests.test_video import write_video
+
 from tests.test_server import ServerProcess, make_cue_file, multipart
 
 UPLOAD_MB = 12
-
-
-def write_video(path, n, size=(64, 48), fps=10.0, code="MJPG"):
-    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*code), fps, size)
-    assert w.isOpened(), path
-    for i in range(n):
-        f = np.full((size[1], size[0], 3), (10 * i) % 250, np.uint8)
-        f[2:6, 2:6] = 255
-        w.write(f)
-    w.release()
-    return path
-
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     cv2.setNumThreads(1)
     d = tmp_path_factory.mktemp("bad")
-    small = write_video(d / "small.mp4", 20, code="mp4v")
+    small = write_video(d / "small.mp4", 20, size=(64, 48), fps=10.0, code="mp4v")
     data = small.read_bytes()
     (d / "trunc.mp4").write_bytes(data[: len(data) // 2])
     return {
         "small": small.read_bytes(),
         "trunc": (d / "trunc.mp4").read_bytes(),
-        "zero": write_video(d / "zero.avi", 0).read_bytes(),
+        "zero": write_video(d / "zero.avi", 0, size=(64, 48), fps=10.0).read_bytes(),
         "huge": write_video(d / "huge.mp4", 1, size=(5000, 5000), code="mp4v").read_bytes(),
         "long": write_video(d / "long.avi", 70, size=(32, 24), fps=10.0).read_bytes(),
         "png": cv2.imencode(".png", np.zeros((8, 8, 3), np.uint8))[1].tobytes(),

@@ -40,10 +40,10 @@ class RouterError(AnyActError):
         self.scores = scores
 
 
-def _heads(model_dir=None):
+def _heads(model_dir=None, kinds=None):
     from .heads import HEAD_KINDS, HeadError, KeypointHead
     try:
-        return {k: KeypointHead(k, model_dir) for k in HEAD_KINDS}
+        return {k: KeypointHead(k, model_dir) for k in (kinds or HEAD_KINDS)}
     except HeadError as e:
         raise RouterError(f"{e}; without the learned heads, {KEYPOINT_HELP}") from None
 
@@ -95,7 +95,7 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
         res = {"path": "track", "tracking_fps": round(float(stats.fps), 1)}
     else:
         from .heads import detect_clip
-        heads = _heads(model_dir)
+        heads = _heads(model_dir, None if path == "auto" else (path,))  # a forced head loads alone
         scores = None
         kind = path
         if path == "auto":

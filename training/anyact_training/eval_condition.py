@@ -32,7 +32,7 @@ from anyact_runtime.projection import AugmentParams, project_cue
 from anyact_runtime.skeleton import CUE_JOINT_INDICES
 
 from .common import FeatureSet
-from .generator import ResidualTransformer, TransformerConfig
+from .generator import ResidualTransformer, load_transformer
 from .reference import reference_tokens
 from .tokens import load_tokenizer
 from .train_adapters import AdapterBundle, ConditionSet, load_base
@@ -65,10 +65,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     base = load_base(args.runs / "mask" / "best.pt")
-    st = torch.load(args.runs / "residual" / "best.pt", map_location="cpu", weights_only=False)
-    residual = ResidualTransformer(TransformerConfig(**st["config"]["transformer"]))
-    residual.load_state_dict(st["model"])
-    residual.eval()
+    residual = load_transformer(args.runs / "residual" / "best.pt", ResidualTransformer)
     tok = load_tokenizer(args.runs / "tokenizer" / "best.pt")
     fs = FeatureSet(args.data, "test")
     cs = ConditionSet(args.tokens, args.condition, "test")

@@ -175,15 +175,12 @@ def residual_check(args) -> int:
     (iv) all true layers. Prints root-aligned MPJPE (mm) of the FK joints for each."""
     from anyact_runtime.features import features_to_motion
 
-    from .generator import ResidualTransformer, TransformerConfig
+    from .generator import ResidualTransformer, load_transformer
     from .tokens import load_tokenizer
 
     torch.set_num_threads(args.threads)
     tok = load_tokenizer(args.runs / "tokenizer" / "best.pt")
-    st = torch.load(args.runs / "residual" / "best.pt", map_location="cpu", weights_only=False)
-    res = ResidualTransformer(TransformerConfig(**st["config"]["transformer"]))
-    res.load_state_dict(st["model"])
-    res.eval()
+    res = load_transformer(args.runs / "residual" / "best.pt", ResidualTransformer)
     va = FeatureSet(args.data, "val")
     text = np.load(args.tokens / "captions.npz")["vectors"]
     cap = np.load(args.tokens / "val.npz")["caption_ids"]

@@ -162,3 +162,11 @@ class LengthEstimator(nn.Module):
 def cosine_mask_ratio(u):
     """MaskGIT/MoMask schedule: the share of masked tokens for progress u in [0, 1]."""
     return torch.cos(u * math.pi / 2)
+
+
+def load_transformer(path, cls):
+    """A trained MaskTransformer / ResidualTransformer checkpoint (runs/<stage>/best.pt) -> eval model."""
+    st = torch.load(path, map_location="cpu", weights_only=False)
+    model = cls(TransformerConfig(**st["config"]["transformer"]))
+    model.load_state_dict(st["model"])
+    return model.eval()

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 
 from .adapters import Adapter, adapted_logits, alignment_loss, freeze, orthogonality_loss
 from .common import train_loop
-from .generator import MaskTransformer, TransformerConfig
+from .generator import MaskTransformer, load_transformer
 from .train_generator import TokenSet, corrupt
 
 CUE_DROP = 0.1
@@ -69,10 +69,7 @@ class ConditionSet(TokenSet):
 
 
 def load_base(path: Path) -> MaskTransformer:
-    st = torch.load(path, map_location="cpu", weights_only=False)
-    m = MaskTransformer(TransformerConfig(**st["config"]["transformer"]))
-    m.load_state_dict(st["model"])
-    return freeze(m)
+    return freeze(load_transformer(path, MaskTransformer))
 
 
 class AdapterBundle(torch.nn.Module):
