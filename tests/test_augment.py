@@ -1,0 +1,645 @@
+"""Augmentation against the class shortcut (training/anyact_training/augment.py)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from anyact_runtime import skeleton as sk
+from anyact_runtime.features import facing_angles, features_to_motion, motion_to_features
+from anyact_runtime.metrics import dominant_frequency
+from anyact_runtime.motion import Motion
+from anyact_runtime.rotations import axis_rotation, euler_to_matrix, yaw_matrix
+from anyact_training import augment as A
+from tests.test_projection import walking_figure
+
+FPS = 20.0
+J = sk.JOINT_INDEX
+
+
+# ---------------------------------------------------------------------------------------------
+# synthetic motions on the skeleton
+# ---------------------------------------------------------------------------------------------
+
+def swing_motion(frames: int, hz: float, fps: float = FPS, turn: float = 0.0) -> Motion:
+    """Standing on the skeleton (bones along local x; the Hips frame turned so the spine points
+    up), the left arm swinging at ``hz`` about the shoulder, walking forward slowly, the body
+    turning at ``turn`` rad/s."""
+    t = np.arange(frames) / fps
+    rot = np.broadcast_to(np.eye(3), (frames, 22, 3, 3)).copy()
+    rot[:, J["Hips"]] = yaw_matrix(turn * t) @ axis_rotation("Z", np.full(frames, np.pi / 2))
+    rot[:, J["UpperArm_L"]] = axis_rotation("Y", 0.8 * np.sin(2 * np.pi * hz * t))
+    rot[:, J["LowerArm_L"]] = axis_rotation("Z", 0.3 + 0.2 * np.sin(2 * np.pi * hz * t + 0.5))
+    root = np.stack([np.zeros(frames), np.zeros(frames), 0.5 * t], axis=1)
+    return Motion(rot, root, fps)
+
+
+def random_motion(frames: int, seed: int = 0, fps: float = FPS) -> Motion:
+    """Smooth random local rotations on every joint and a wandering root."""
+    r = np.random.default_rng(seed)
+    t = np.arange(frames) / fps
+    amp = r.uniform(0.2, 1.0, (1, 22, 3))
+    freq = r.uniform(0.2, 2.0, (1, 22, 3))
+    phase = r.uniform(0, 2 * np.pi, (1, 22, 3))
+    eul = amp * np.sin(2 * np.pi * freq * t[:, None, None] + phase)
+    rot = euler_to_matrix(eul, "ZXY")
+    rot[:, 0] = np.eye(3)
+    root = np.cumsum(r.normal(0, 0.02, (frames, 3)), axis=0) + [0.0, 0.0, 0.0]
+    return Motion(rot, root, fps)
+
+
+def hand_signal(motion: Motion) -> np.ndarray:
+    j = motion.joints()
+    return (j[:, J["Hand_L"]] - j[:, J["Hips"]])
+
+
+def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return 2.0 * np.arcsin(np.clip(np.linalg.norm(a - b, axis=(-2, -1)) / (2.0 * np.sqrt(2.0)), 0, 1))
+
+
+def binomial_ok(hits: int, n: int, p: float, sigmas: float = 4.5) -> bool:
+    return abs(hits - n * p) <= sigmas * np.sqrt(n * p * (1 - p)) + 1
+
+
+@pytest.fixture(scope="module")
+def data_takes(processed):
+    """The manifest, and the val + test takes (the train split is 230 MB to read) as 20 fps Motions."""
+    manifest = json.loads((processed / "manifest.json").read_text())
+    features, index = {}, {}
+    for s in ("val", "test"):
+        with np.load(processed / f"{s}.npz") as d:
+            features[s] = d["features"]  # read once (an NpzFile re-reads on every access)
+            for name, st, n in zip(d["names"], d["starts"], d["lengths"]):
+                index[str(name)] = (s, int(st), int(n))
+
+    def load(name):
+        s, st, n = index[name]
+        return features_to_motion(features[s][st:st + n].astype(np.float64), FPS)
+
+    return manifest, index, load
+
+
+# ---------------------------------------------------------------------------------------------
+# time warps
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("frames,speed", [(100, 2.0), (101, 2.0), (57, 0.5), (80, 1.37), (33, 0.71), (5, 1.9)])
+def test_time_warp_length_and_ends(frames, speed):
+    m = random_motion(frames)
+    w = A.time_warp(m, speed)
+    assert w.num_frames == round(frames / speed)
+    assert w.fps == m.fps
+    np.testing.assert_allclose(w.rotations[0], m.rotations[0], atol=1e-12)
+    np.testing.assert_allclose(w.rotations[-1], m.rotations[-1], atol=1e-12)
+    np.testing.assert_allclose(w.root_positions[[0, -1]], m.root_positions[[0, -1]], atol=1e-12)
+
+
+def test_time_warp_interpolates_between_frames():
+    """speed 1/2: odd output frames lie half-way (slerp / lerp) between two source frames."""
+    m = random_motion(40, seed=3)
+    w = A.time_warp(m, 0.5)  # 80 frames: output k at source k * 39 / 79
+    src = np.arange(80) * 39 / 79
+    i0 = np.floor(src).astype(int)
+    frac = src - i0
+    k = 11
+    expect_root = (1 - frac[k]) * m.root_positions[i0[k]] + frac[k] * m.root_positions[i0[k] + 1]
+    np.testing.assert_allclose(w.root_positions[k], expect_root, atol=1e-12)
+    # the rotation lies on the geodesic: angles to the two neighbours add up to their distance
+    a = rotation_angle(w.rotations[k], m.rotations[i0[k]])
+    b = rotation_angle(w.rotations[k], m.rotations[i0[k] + 1])
+    ab = rotation_angle(m.rotations[i0[k]], m.rotations[i0[k] + 1])
+    np.testing.assert_allclose(a + b, ab, atol=1e-9)
+    np.testing.assert_allclose(a, frac[k] * ab, atol=1e-9)
+
+
+def test_time_warp_2x_halves_the_period_synthetic():
+    m = swing_motion(400, hz=0.8)
+    w = A.time_warp(m, 2.0)
+    f0 = dominant_frequency(hand_signal(m), FPS, min_hz=0.3)
+    f1 = dominant_frequency(hand_signal(w), FPS, min_hz=0.3)
+    assert abs(f0 - 0.8) < 0.03
+    realised = (m.num_frames - 1) / (w.num_frames - 1)
+    assert abs(realised - 2.0) < 0.02
+    # period halves: 1/f1 = (1/f0)/2, to the spectrum's bin (20/1024 Hz) and the realised speed
+    assert abs(f1 / f0 - 2.0) < 0.05, (f0, f1)
+    # 0.5x doubles it
+    f2 = dominant_frequency(hand_signal(A.time_warp(m, 0.5)), FPS, min_hz=0.3)
+    assert abs(f0 / f2 - 2.0) < 0.05, (f0, f2)
+
+
+def test_time_warp_2x_halves_the_period_bandai_walk(data_takes):
+    manifest, index, load = data_takes
+    walks = sorted((t["frames"], t["file"]) for t in manifest["takes"]
+                   if t["content"] == "walk" and t["file"] in index)
+    frames, name = walks[-1]
+    assert frames >= 200
+    m = load(name)
+    w = A.time_warp(m, 2.0)
+
+    def feet(motion):
+        j = motion.joints()
+        return (j[:, [J["Foot_L"], J["Foot_R"]]] - j[:, J["Hips"]][:, None]).reshape(len(j), -1)
+
+    f0 = dominant_frequency(feet(m), FPS, min_hz=0.5)
+    f1 = dominant_frequency(feet(w), FPS, min_hz=0.5)
+    assert 0.5 < f0 < 1.5  # a stride
+    assert abs(f1 / f0 - 2.0) < 0.06, (f0, f1)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, np.inf, "fast", None])
+def test_time_warp_bad_speed(bad):
+    with pytest.raises(ValueError, match="speed must be a finite number > 0"):
+        A.time_warp(random_motion(10), bad)
+
+
+def test_time_warp_needs_a_motion():
+    with pytest.raises(TypeError, match="Motion"):
+        A.time_warp(np.zeros((10, 22, 3)), 2.0)
+
+
+def test_smooth_warp_monotone_bounded_keeps_ends():
+    m = random_motion(120, seed=1)
+    for seed in range(20):
+        src = A.smooth_warp_times(120, FPS, np.random.default_rng(seed), 1.0)
+        rate = np.diff(src)
+        assert src[0] == 0.0 and src[-1] == 119.0
+        assert (rate > 0).all()
+        lo, hi = A.SMOOTH_WARP_RATE
+        assert rate.min() >= lo - 1e-9 and rate.max() <= hi + 1e-9
+        # at strength 1 the rate touches a bound: clearly non-uniform
+        assert np.isclose(rate.min(), lo, atol=1e-9) or np.isclose(rate.max(), hi, atol=1e-9)
+        np.testing.assert_allclose(rate.mean(), 1.0, atol=1e-12)
+        # smooth: the rate changes by at most 0.15 per frame (sigma 0.4 s = 8 frames)
+        assert np.abs(np.diff(rate)).max() < 0.15
+    w = A.smooth_warp(m, np.random.default_rng(0), 1.0)
+    assert w.num_frames == m.num_frames
+    np.testing.assert_allclose(w.rotations[[0, -1]], m.rotations[[0, -1]], atol=1e-12)
+    np.testing.assert_allclose(w.root_positions[[0, -1]], m.root_positions[[0, -1]], atol=1e-12)
+    assert not np.allclose(w.root_positions, m.root_positions, atol=1e-3)
+
+
+def test_smooth_warp_strength_scales_the_deviation():
+    d = []
+    for s in (0.0, 0.5, 1.0):
+        src = A.smooth_warp_times(100, FPS, np.random.default_rng(7), s)
+        d.append(np.abs(np.diff(src) - 1).max())
+    assert d[0] == 0.0
+    np.testing.assert_allclose(d[1], 0.5 * d[2], rtol=1e-9)
+    m = random_motion(50)
+    w = A.smooth_warp(m, np.random.default_rng(0), 0.0)
+    np.testing.assert_allclose(w.rotations, m.rotations, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, np.nan, "x"])
+def test_smooth_warp_bad_strength(bad):
+    with pytest.raises(ValueError, match="strength must be a number in \\[0, 1\\]"):
+        A.smooth_warp(random_motion(20), np.random.default_rng(0), bad)
+
+
+def test_smooth_warp_needs_a_generator():
+    with pytest.raises(TypeError, match="Generator"):
+        A.smooth_warp(random_motion(20), 0, 0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# mirror
+# ---------------------------------------------------------------------------------------------
+
+def test_mirror_twice_is_identity():
+    m = random_motion(60, seed=2)
+    mm = A.mirror(A.mirror(m))
+    assert np.array_equal(mm.rotations, m.rotations)
+    assert np.array_equal(mm.root_positions, m.root_positions)
+    np.testing.assert_allclose(mm.joints(), m.joints(), atol=1e-9)
+
+
+def _chain_asymmetry() -> np.ndarray:
+    """Per joint: the sum over its chain of |offset_k - P_parent(k) offset_mirror(k)|, i.e. the
+    most the skeleton's own left/right asymmetry can move a mirrored joint from the exact mirror."""
+    off = sk.OFFSETS
+    perm = A.MIRROR_PERMUTATION
+    out = np.zeros(22)
+    for k, p in enumerate(sk.PARENTS):
+        ps = A.MIRROR_SIGNS[p] if p >= 0 else np.array([-1.0, 1.0, 1.0])
+        own = np.linalg.norm(off[k] - ps * off[perm[k]])
+        out[k] = own + (out[p] if p >= 0 else 0.0)
+    return out
+
+
+def test_mirror_signs_match_the_skeleton_offsets():
+    # every joint's reflection maps each child's offset onto the mirror child's offset
+    bound = _chain_asymmetry()
+    assert bound.max() < 1e-5  # the asymmetry of the median offsets: 7.4 micrometres at the wrists
+    assert bound[J["Hand_L"]] > 0  # ... and not zero: the wrist test below needs the tolerance
+    # and a wrong reflection would not: flipping x instead of y at the hips moves the legs by cm
+    assert np.linalg.norm(sk.OFFSETS[J["UpperLeg_L"]] - np.array([-1, 1, 1]) * sk.OFFSETS[J["UpperLeg_R"]]) > 0.1
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_mirrored_left_wrist_is_the_right_wrist_with_x_negated(seed):
+    m = random_motion(80, seed=seed)
+    j, jm = m.joints(), A.mirror(m).joints()
+    bound = _chain_asymmetry()
+    err_l = np.linalg.norm(jm[:, J["Hand_L"]] - j[:, J["Hand_R"]] * [-1, 1, 1], axis=-1).max()
+    err_r = np.linalg.norm(jm[:, J["Hand_R"]] - j[:, J["Hand_L"]] * [-1, 1, 1], axis=-1).max()
+    # measured 3-5 micrometres; the bound from the offsets is 7.4 micrometres for the wrist
+    assert err_l <= bound[J["Hand_L"]] + 1e-12 and err_r <= bound[J["Hand_R"]] + 1e-12
+    assert err_l < 1e-5
+    # every joint, each within its own chain's bound
+    err = np.linalg.norm(jm - j[:, list(A.MIRROR_PERMUTATION)] * [-1, 1, 1], axis=-1).max(0)
+    assert (err <= bound + 1e-12).all(), err - bound
+    # a real mirror: the wrist does move (x changes sign), the motion is not just relabelled
+    assert np.abs(jm[:, J["Hand_L"]] - j[:, J["Hand_L"]]).max() > 0.1
+
+
+def test_mirror_keeps_a_valid_root_and_swaps_facing():
+    m = random_motion(40, seed=4)
+    mm = A.mirror(m)
+    assert np.array_equal(mm.rotations[:, 0], np.broadcast_to(np.eye(3), (40, 3, 3)))
+    np.testing.assert_array_equal(mm.root_positions[:, 0], -m.root_positions[:, 0])
+    np.testing.assert_allclose(np.linalg.det(mm.rotations), 1.0, atol=1e-9)
+    # the facing yaw of a turning upright body is mirrored (theta -> -theta)
+    u = swing_motion(60, 1.0, turn=1.5)
+    th, thm = facing_angles(u.joints()), facing_angles(A.mirror(u).joints())
+    assert np.ptp(th) > 1.0
+    np.testing.assert_allclose(np.angle(np.exp(1j * (th + thm))), 0.0, atol=1e-4)
+
+
+def test_mirror_frames_match_the_data(data_takes):
+    """The leaf joints' reflections are not fixed by the offsets: on real takes the yaw-aligned
+    mean of W_mirror(j)^T diag(-1,1,1) W_j has the signs of MIRROR_SIGNS on its diagonal."""
+    manifest, index, load = data_takes
+    names = [t["file"] for t in manifest["takes"] if t["file"] in index][::10]
+    acc = np.zeros((22, 3, 3))
+    n = 0
+    for name in names:
+        wr, wp = load(name).world()
+        wr = np.swapaxes(yaw_matrix(facing_angles(wp)), -1, -2)[:, None] @ wr
+        acc += np.einsum("fjba,bc,fjcd->jad", wr[:, list(A.MIRROR_PERMUTATION)], np.diag([-1.0, 1, 1]), wr)
+        n += len(wr)
+    diag = np.diagonal(acc / n, axis1=1, axis2=2)
+    assert (np.sign(diag[1:]) == A.MIRROR_SIGNS[1:]).all(), np.round(diag, 2)
+    assert np.abs(diag[1:]).min() > 0.15
+
+
+def test_mirror_caption():
+    assert A.mirror_caption("a feminine person waves the left hand") == "a feminine person waves the right hand"
+    assert A.mirror_caption("Right then left, LEFT") == "Left then right, RIGHT"
+    assert A.mirror_caption("walks, turning to the right") == "walks, turning to the left"
+    assert A.mirror_caption("a person bows; leftover brightness") == "a person bows; leftover brightness"
+    with pytest.raises(TypeError):
+        A.mirror_caption(None)
+
+
+# ---------------------------------------------------------------------------------------------
+# recombine
+# ---------------------------------------------------------------------------------------------
+
+def test_recombine_lower_fk_of_a_upper_rotations_of_b():
+    a, b = random_motion(50, seed=5), random_motion(70, seed=6)
+    r = A.recombine(a, b)
+    assert r.num_frames == 50
+    lower, upper = list(A.LOWER_BODY_JOINTS), list(A.UPPER_BODY_JOINTS)
+    assert sorted(lower + upper) == list(range(22))
+    assert {sk.JOINT_NAMES[j] for j in upper} >= {"Spine", "Chest", "Neck", "Head", "Hand_L", "Shoulder_R"}
+    np.testing.assert_array_equal(r.root_positions, a.root_positions)
+    np.testing.assert_allclose(r.joints()[:, lower], a.joints()[:, lower], atol=1e-12)
+    np.testing.assert_array_equal(r.rotations[:, upper], b.rotations[:50, upper])
+    # the arms move relative to a's pelvis, so their world positions are neither a's nor b's
+    assert np.abs(r.joints()[:, J["Hand_L"]] - b.joints()[:50, J["Hand_L"]]).max() > 0.05
+    r2 = A.recombine(b, a)
+    assert r2.num_frames == 50
+    np.testing.assert_allclose(r2.joints()[:, lower], b.joints()[:50, lower], atol=1e-12)
+
+
+def test_recombine_mismatched_fps():
+    with pytest.raises(ValueError, match="same fps"):
+        A.recombine(random_motion(20, fps=20.0), random_motion(20, fps=30.0))
+
+
+def test_recombined_motion_encodes_to_features():
+    """The caller re-encodes tokens: the features of a recombined, mirrored, warped motion round-trip."""
+    m = A.time_warp(A.mirror(A.recombine(random_motion(60, 1), random_motion(60, 2))), 1.3)
+    feats = motion_to_features(m)
+    assert feats.shape == (round(60 / 1.3), 257) and np.isfinite(feats).all()
+    np.testing.assert_allclose(motion_to_features(features_to_motion(feats, FPS)), feats, atol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# random_motion_augment
+# ---------------------------------------------------------------------------------------------
+
+def test_random_motion_augment_probabilities_and_records():
+    m = random_motion(24, seed=8)
+    pool = [random_motion(30, seed=9), random_motion(20, seed=10)]
+    rng = np.random.default_rng(0)
+    n = 1500
+    hits = {"recombine": 0, "mirror": 0, "time_warp": 0, "smooth_warp": 0}
+    speeds, kept_lower, partners = [], 0, set()
+    for _ in range(n):
+        out, info = A.random_motion_augment(m, rng, pool)
+        base = m.num_frames
+        if info["recombine"] is not None:
+            hits["recombine"] += 1
+            partners.add(info["recombine"]["partner"])
+            kept_lower += info["recombine"]["kept"] == "lower"
+            base = min(m.num_frames, pool[info["recombine"]["partner"]].num_frames)
+        hits["mirror"] += info["mirror"]
+        if info["time_warp"] is not None:
+            hits["time_warp"] += 1
+            speeds.append(info["time_warp"])
+            base = round(base / info["time_warp"])
+        if info["smooth_warp"] is not None:
+            hits["smooth_warp"] += 1
+            assert A.SMOOTH_WARP_STRENGTH[0] <= info["smooth_warp"] <= A.SMOOTH_WARP_STRENGTH[1]
+        assert out.num_frames == base
+        assert out is not m
+    for key, p in (("recombine", A.RECOMBINE_PROB), ("mirror", A.MIRROR_PROB),
+                   ("time_warp", A.TIME_WARP_PROB), ("smooth_warp", A.SMOOTH_WARP_PROB)):
+        assert binomial_ok(hits[key], n, p), (key, hits[key])
+    assert binomial_ok(kept_lower, hits["recombine"], A.RECOMBINE_LOWER_PROB)
+    assert partners == {0, 1}
+    ls = np.log(speeds)
+    assert ls.min() >= np.log(0.5) and ls.max() <= np.log(2.0)
+    # log-uniform: the log speed's mean is 0 and half the speeds are below 1
+    assert abs(ls.mean()) < 4.5 * (np.log(4) / np.sqrt(12)) / np.sqrt(len(ls))
+    assert binomial_ok(int((ls < 0).sum()), len(ls), 0.5)
+
+
+def test_random_motion_augment_no_pool_never_recombines_and_is_deterministic():
+    m = random_motion(24, seed=8)
+    rng = np.random.default_rng(1)
+    assert all(A.random_motion_augment(m, rng)[1]["recombine"] is None for _ in range(200))
+    a, ia = A.random_motion_augment(m, np.random.default_rng(5))
+    b, ib = A.random_motion_augment(m, np.random.default_rng(5))
+    assert ia == ib and np.array_equal(a.rotations, b.rotations)
+
+
+def test_random_motion_augment_pool_fps_mismatch():
+    m = random_motion(24)
+    pool = [random_motion(24, fps=30.0)]
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="same fps"):
+        for _ in range(200):  # recombine is drawn with p = 0.2
+            A.random_motion_augment(m, rng, pool)
+    with pytest.raises(TypeError, match=r"pool\[0\]"):
+        A.random_motion_augment(m, rng, [np.zeros(3)])
+
+
+# ---------------------------------------------------------------------------------------------
+# limb scaling
+# ---------------------------------------------------------------------------------------------
+
+def _bone(x, j):
+    return np.linalg.norm(x[:, j] - x[:, sk.PARENTS[j]], axis=-1)
+
+
+def test_limb_scale_ratios_in_range_root_fixed():
+    x = walking_figure(30)
+    rng = np.random.default_rng(0)
+    limbs = {"arm_L": ("LowerArm_L", "Hand_L"), "arm_R": ("LowerArm_R", "Hand_R"),
+             "leg_L": ("LowerLeg_L", "Foot_L", "Toes_L"), "leg_R": ("LowerLeg_R", "Foot_R", "Toes_R"),
+             "neck": ("Neck", "Head")}
+    ranges = {"arm_L": A.ARM_SCALE, "arm_R": A.ARM_SCALE, "leg_L": A.LEG_SCALE, "leg_R": A.LEG_SCALE,
+              "neck": A.NECK_SCALE}
+    seen = {k: [] for k in limbs}
+    asym = []
+    for _ in range(300):
+        scales = A.draw_limb_scales(np.random.default_rng(rng.integers(1 << 30)))
+        y = A.scale_limbs(x, scales)
+        np.testing.assert_array_equal(y[:, [J["joint_Root"], J["Hips"], J["Spine"], J["Chest"]]],
+                                      x[:, [J["joint_Root"], J["Hips"], J["Spine"], J["Chest"]]])
+        for limb, bones in limbs.items():
+            for b in bones:
+                np.testing.assert_allclose(_bone(y, sk.JOINT_INDEX[b]) / _bone(x, sk.JOINT_INDEX[b]),
+                                           scales[limb], rtol=1e-9)
+            seen[limb].append(scales[limb])
+        # bones outside the limbs keep their vectors: connectivity, no stretching elsewhere
+        for b in ("Shoulder_L", "UpperArm_L", "UpperLeg_R", "Spine"):
+            j = J[b]
+            np.testing.assert_allclose(y[:, j] - y[:, sk.PARENTS[j]], x[:, j] - x[:, sk.PARENTS[j]], atol=1e-12)
+        asym.append(scales["arm_L"] / scales["arm_R"])
+    for limb, vals in seen.items():
+        lo, hi = ranges[limb]
+        assert min(vals) >= lo and max(vals) <= hi
+        assert max(vals) - min(vals) > 0.6 * (hi - lo)  # the range is used, not a point
+    asym = np.array(asym)
+    assert np.abs(np.log(asym)).max() <= np.log(1.1 / 0.9) + 1e-12  # small asymmetry
+    assert (np.abs(asym - 1) > 0.01).mean() > 0.5  # ... but real
+    # proportions change: arm/leg ratio is no longer the human one
+    ratio = [s["arm_L"] / s["leg_L"] for s in [A.draw_limb_scales(np.random.default_rng(i)) for i in range(50)]]
+    assert min(ratio) < 0.6 and max(ratio) > 1.1
+
+
+def test_limb_scale_3d_draws_and_applies():
+    x = walking_figure(10)
+    y = A.limb_scale_3d(x, np.random.default_rng(3))
+    s = A.draw_limb_scales(np.random.default_rng(3))
+    np.testing.assert_array_equal(y, A.scale_limbs(x, s))
+    # head distance from the chest grows by the neck factor (1 - 2x)
+    d0 = np.linalg.norm(x[:, J["Head"]] - x[:, J["Chest"]], axis=-1)
+    d1 = np.linalg.norm(y[:, J["Head"]] - y[:, J["Chest"]], axis=-1)
+    assert (d1 >= d0 - 1e-12).all()
+
+
+def test_scale_limbs_bad_arguments():
+    x = walking_figure(5)
+    with pytest.raises(ValueError, match="unknown limb"):
+        A.scale_limbs(x, {"tail": 2.0})
+    with pytest.raises(ValueError, match="finite number > 0"):
+        A.scale_limbs(x, {"arm_L": 0.0})
+    with pytest.raises(ValueError, match=r"joints22 must have shape"):
+        A.scale_limbs(x[:, :10], {"arm_L": 1.0})
+    with pytest.raises(ValueError, match="NaN"):
+        A.limb_scale_3d(np.full((3, 22, 3), np.nan), np.random.default_rng(0))
+
+
+# ---------------------------------------------------------------------------------------------
+# distortions
+# ---------------------------------------------------------------------------------------------
+
+def _forward_coord(x, j):
+    """Coordinate of joint j along the body's forward direction, relative to the hips."""
+    th = facing_angles(x)
+    fwd = np.stack([np.sin(th), np.zeros_like(th), np.cos(th)], axis=1)
+    return ((x[:, j] - x[:, J["Hips"]]) * fwd).sum(-1)
+
+
+@pytest.mark.parametrize("strength", [0.5, 1.0])
+def test_crouch_root_lowers_hips_keeps_feet_and_leg_lengths(strength):
+    x = walking_figure(40)
+    y = A.crouch_root(x, strength)
+    knee_h = x[:, [J["LowerLeg_L"], J["LowerLeg_R"]], 1].mean(1)
+    d = strength * (x[:, J["Hips"], 1] - knee_h)
+    np.testing.assert_allclose(y[:, J["Hips"], 1], x[:, J["Hips"], 1] - d, atol=1e-12)
+    np.testing.assert_allclose(y[:, J["Head"], 1], x[:, J["Head"], 1] - d, atol=1e-12)
+    np.testing.assert_allclose(y[:, J["Hips"], [0, 2]], x[:, J["Hips"], [0, 2]], atol=1e-12)
+    for n in ("Foot_L", "Toes_L", "Foot_R", "Toes_R", "joint_Root"):
+        np.testing.assert_array_equal(y[:, J[n]], x[:, J[n]])
+    for side in "LR":
+        k = J[f"LowerLeg_{side}"]
+        np.testing.assert_allclose(_bone(y, k), _bone(x, k), atol=1e-9)  # thigh
+        np.testing.assert_allclose(_bone(y, J[f"Foot_{side}"]), _bone(x, J[f"Foot_{side}"]), atol=1e-9)  # shin
+        # the knee bends forward, more than before
+        assert (_forward_coord(y, k) > _forward_coord(x, k) + 0.05).all()
+    assert (d > 0.4 * strength).all()  # a real crouch: 0.45 m at strength 1
+
+
+def test_arms_to_ground_reaches_the_floor():
+    x = walking_figure(40)
+    floor = x[:, list(sk.FOOT_JOINTS), 1].min()
+    for s in (0.4, 1.0):
+        y = A.arms_to_ground(x, s)
+        changed = np.abs(y - x).max(axis=(0, 2)) > 0
+        assert set(np.flatnonzero(changed)) == {J["LowerArm_L"], J["Hand_L"], J["LowerArm_R"], J["Hand_R"]}
+        for side in "LR":
+            w, e, sh = J[f"Hand_{side}"], J[f"LowerArm_{side}"], J[f"UpperArm_{side}"]
+            np.testing.assert_allclose(y[:, w, 1], x[:, w, 1] + s * (floor - x[:, w, 1]), atol=1e-12)
+            assert (y[:, w, 1] < x[:, w, 1] - 0.1).all() and (y[:, e, 1] < x[:, e, 1]).all()
+            if s == 1.0:
+                np.testing.assert_allclose(y[:, w, 1], floor, atol=1e-12)
+                # like a front leg: in front of the shoulder, the elbow on the straight line
+                assert (_forward_coord(y, w) > _forward_coord(y, sh) + 0.1).all()
+                u1, u2 = y[:, e] - y[:, sh], y[:, w] - y[:, e]
+                np.testing.assert_allclose(np.cross(u1, u2), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("strength", [0.3, 1.0])
+def test_head_forward_moves_the_head_forward(strength):
+    x = walking_figure(40)
+    y = A.head_forward(x, strength)
+    reach = np.linalg.norm(x[:, J["Head"]] - x[:, J["Hips"]], axis=-1).mean()
+    gain = _forward_coord(y, J["Head"]) - _forward_coord(x, J["Head"])
+    np.testing.assert_allclose(gain, strength * A.HEAD_FORWARD_DISTANCE * reach, atol=1e-9)
+    np.testing.assert_allclose(_forward_coord(y, J["Neck"]) - _forward_coord(x, J["Neck"]), gain / 2, atol=1e-9)
+    np.testing.assert_allclose(y[:, J["Head"], 1], x[:, J["Head"], 1], atol=1e-12)
+    others = [j for j in range(22) if j not in (J["Head"], J["Neck"])]
+    np.testing.assert_array_equal(y[:, others], x[:, others])
+
+
+@pytest.mark.parametrize("fn", [A.crouch_root, A.arms_to_ground, A.head_forward])
+def test_distortion_strength_zero_and_bad(fn):
+    x = walking_figure(10)
+    np.testing.assert_array_equal(fn(x, 0.0), x)
+    for bad in (-0.5, 1.01, np.nan, "strong"):
+        with pytest.raises(ValueError, match="strength must be a number in \\[0, 1\\]"):
+            fn(x, bad)
+    with pytest.raises(ValueError, match="joints22 must have shape"):
+        fn(x[0], 0.5)
+
+
+def test_random_cue_augment_probabilities():
+    x = walking_figure(12)
+    rng = np.random.default_rng(0)
+    n = 2000
+    hits = dict.fromkeys(("limb_scale", "crouch_root", "arms_to_ground", "head_forward"), 0)
+    untouched = 0
+    for _ in range(n):
+        y, info = A.random_cue_augment(x, rng)
+        for k in hits:
+            hits[k] += info[k] is not None
+        for k in ("crouch_root", "arms_to_ground", "head_forward"):
+            if info[k] is not None:
+                assert A.DISTORTION_STRENGTH[0] <= info[k] <= A.DISTORTION_STRENGTH[1]
+        if all(v is None for v in info.values()):
+            untouched += 1
+            np.testing.assert_array_equal(y, x)
+        else:
+            assert not np.array_equal(y, x)
+    for k, p in (("limb_scale", A.LIMB_SCALE_PROB), ("crouch_root", A.CROUCH_PROB),
+                 ("arms_to_ground", A.ARMS_TO_GROUND_PROB), ("head_forward", A.HEAD_FORWARD_PROB)):
+        assert binomial_ok(hits[k], n, p), (k, hits[k])
+    p_none = (1 - A.LIMB_SCALE_PROB) * (1 - A.CROUCH_PROB) * (1 - A.ARMS_TO_GROUND_PROB) * (1 - A.HEAD_FORWARD_PROB)
+    assert binomial_ok(untouched, n, p_none)
+
+
+def test_random_cue_augment_fixed_number_of_draws():
+    x = walking_figure(12)
+    r1, r2 = np.random.default_rng(4), np.random.default_rng(4)
+    A.random_cue_augment(x, r1)
+    A.random_cue_augment(walking_figure(30), r2)  # other length, other outcome: same draws
+    assert r1.random() == r2.random()
+
+
+# ---------------------------------------------------------------------------------------------
+# text dropout
+# ---------------------------------------------------------------------------------------------
+
+def test_text_for_cue_row_probabilities():
+    caps = ["a person walks forward", "someone walking forward"]
+    rng = np.random.default_rng(0)
+    n = 4000
+    out = [A.text_for_cue_row(caps, rng) for _ in range(n)]
+    neutral = sum(o == A.NEUTRAL_PROMPT for o in out)
+    empty = sum(o == "" for o in out)
+    caption = sum(o in caps for o in out)
+    assert A.NEUTRAL_PROMPT == "a person moves"
+    assert neutral + empty + caption == n
+    assert binomial_ok(neutral, n, A.TEXT_NEUTRAL_PROB)
+    assert binomial_ok(empty, n, A.TEXT_EMPTY_PROB)
+    assert binomial_ok(caption, n, A.TEXT_CAPTION_PROB)
+    assert np.isclose(A.TEXT_CAPTION_PROB, 0.5)
+    assert binomial_ok(sum(o == caps[1] for o in out), caption, 0.5)
+    assert A.text_for_cue_row("a person runs", np.random.default_rng(3)) in ("a person runs", "", A.NEUTRAL_PROMPT)
+
+
+def test_text_for_cue_row_bad_arguments():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="non-empty"):
+        A.text_for_cue_row([], rng)
+    with pytest.raises(TypeError, match="str"):
+        A.text_for_cue_row(["ok", 3], rng)
+    with pytest.raises(TypeError, match="Generator"):
+        A.text_for_cue_row("ok", 7)
+
+
+# ---------------------------------------------------------------------------------------------
+# the condition_data hook
+# ---------------------------------------------------------------------------------------------
+
+def _take_features(frames=60):
+    return motion_to_features(swing_motion(frames, 1.0))
+
+
+def test_augmented_views_without_cue_augment_equals_take_conditions():
+    from anyact_training.condition_data import take_conditions
+
+    feats = _take_features()
+    joints = features_to_motion(feats, FPS).joints()
+    ref = take_conditions(feats, np.random.default_rng(11), 3)[2]
+    out = A.augmented_views(joints, FPS, np.random.default_rng(11), 3, cue_augment=False)
+    assert out.dtype == np.float32 and out.shape == ref.shape == (3, 60, 30)
+    np.testing.assert_array_equal(out, ref)
+
+
+def test_augmented_views_applies_the_cue_augment():
+    feats = _take_features()
+    joints = features_to_motion(feats, FPS).joints()
+    out, infos = A.augmented_views(joints, FPS, np.random.default_rng(2), 40, return_info=True)
+    assert out.shape == (40, 60, 30) and len(infos) == 40
+    assert set(np.unique(out[..., 20:])) <= {0.0, 1.0}
+    # normalised like every cue: root at 0, mean norm of valid non-root joints 1
+    j2 = out[..., :20].reshape(40, 60, 10, 2)
+    mask = out[..., 20:] > 0.5
+    np.testing.assert_allclose(j2[:, :, 0], 0.0, atol=1e-6)
+    for k in range(40):
+        norms = np.linalg.norm(j2[k, :, 1:], axis=-1)[mask[k, :, 1:]]
+        np.testing.assert_allclose(norms.mean(), 1.0, rtol=1e-4)
+    assert any(i["limb_scale"] is not None for i in infos)
+    assert any(any(i[k] is not None for k in ("crouch_root", "arms_to_ground", "head_forward")) for i in infos)
+    # same seed -> same views; the views differ from the unaugmented ones where something was applied
+    again = A.augmented_views(joints, FPS, np.random.default_rng(2), 40)
+    np.testing.assert_array_equal(out, again)
+
+
+def test_augmented_views_bad_arguments():
+    joints = features_to_motion(_take_features(30), FPS).joints()
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="fps must be the model rate 20"):
+        A.augmented_views(joints, 30.0, rng, 2)
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="views must be an int >= 1"):
+            A.augmented_views(joints, FPS, rng, bad)
+    with pytest.raises(ValueError, match="joints22 must have shape"):
+        A.augmented_views(joints[:, :10], FPS, rng, 2)
