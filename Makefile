@@ -134,3 +134,13 @@ export-vfe: $(VENV)/.full
 
 eval-vfe: $(VENV)/.full
 	$(PY) -m anyact_training.eval_vfe --shared $(SHARED) --out results/vfe.md
+
+# ---- out-of-distribution cues (issue 10 §4): HDM05 cut actions, leave-content-out, authored cues --
+# `ood-data` (data/ood/hdm05, anyact_training.ood_data) comes with the HDM05 reader.
+# Name the run's column with OOD_LABEL; OOD_ARGS passes e.g. --graph PATH --candidates K
+# --graph-loco PATH --loco-content wave. Earlier labels in results/condition_ood.json are kept.
+.PHONY: eval-ood
+OOD_LABEL ?= shipped-2026-12
+OOD_ARGS ?=
+eval-ood: $(VENV)/.runtime ood-data
+	$(PY) -m anyact_training.eval_ood --out results/condition_ood.md --label "$(OOD_LABEL)" $(OOD_ARGS)
