@@ -1,6 +1,6 @@
 """Export the frozen base masked transformer + the 2D local adapter as ONE graph.
 
-    python -m anyact_export.adapter --base runs/mask/best.pt --adapter runs/adapter2/best.pt --out models/condition
+    python -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2/best.pt --out models/condition
 
 Graph `mask_transformer_cue.onnx`: (tokens (B,N) int64, text (B,384), drop (B,), lengths (B,)
 int64, cue (B,4N,30) float32 = normalised 2D cue 10x2 + mask 10 per frame, cue_drop (B,)) ->
@@ -57,25 +57,42 @@ def export_cue_graph(out: Path, base, adapter: Adapter, card: dict | None = None
 def main(argv=None) -> int:
     from anyact_training.train_adapters import AdapterBundle, load_base
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", type=Path, default=Path("runs/mask/best.pt"))
+    ap.add_argument("--base", type=Path, default=Path("models/base/mask_transformer.onnx"),
+                    help="the frozen base: the shipped graph (recovered exactly) or a runs/mask/best.pt")
     ap.add_argument("--adapter", type=Path, default=Path("runs/adapter2/best.pt"))
     ap.add_argument("--out", type=Path, default=Path("models/condition"))
     ap.add_argument("--results", type=Path, default=Path("results/condition.json"), help="make eval's numbers, copied into the card")
+    ap.add_argument("--ood-results", type=Path, default=Path("results/condition_ood.json"), help="make eval-ood's numbers")
     args = ap.parse_args(argv)
     base = load_base(args.base)
     st = torch.load(args.adapter, map_location="cpu", weights_only=False)
     bundle = AdapterBundle(base, 2, st["config"]["ablation"])
     bundle.load_state_dict(st["model"])
+    previous = None
+    old_card = args.out / "condition.json"
+    if old_card.exists():
+        old = json.loads(old_card.read_text())
+        previous = old.get("previous") if old.get("training", {}).get("val") == st["eval"] else {
+            k: old[k] for k in ("name", "data", "recipe", "training", "evaluation") if k in old}
     card = {"name": "AnyAct 2D local adapter (2D-LA) on the frozen base", "command": "make export-condition",
-            "data": "Bandai-Namco Research Motion Dataset train split (make data -> make condition-data): each take "
-                    "projected by 4 random virtual cameras, augmented (symmetric limb scaling, rotation, noise, dropout)",
-            "recipe": "stage 1 (make train-adapter1): 3D-LA + 3D-GA, 2000 steps, CE + 0.01 L_O; stage 2 (make "
-                      "train-adapter2): 2D-LA + 3D-GA with 3D-LA frozen, 2000 steps, CE + 0.01 L_O + 10 L_3D; "
-                      "batch 32, AdamW lr 2e-4 cosine, cue dropout 0.1, 3D-GA input dropout 0.3",
+            "data": "make data -> make adapter-data: the train split of Bandai-Namco Research Motion Dataset 1+2 "
+                    "(CC BY-NC 4.0) + CMU subjects 1-7 (retargeted) + procedural families (anyact_training.synth_motion), "
+                    "each take plus 2 motion-level augmented copies (time warp, smooth warp, mirror, recombination); "
+                    "4 random virtual cameras per take with the cue-level augmentation (non-human proportions, "
+                    "crouched root, arms to the ground, head forward) on top of the session-2 one",
+            "recipe": "frozen base recovered from models/base; stage 1 (make train-adapter1): 3D-LA (blocks warm-started "
+                      "from the session-2 2D-LA) + 3D-GA, CE + 0.01 L_O; stage 2 (make train-adapter2): 2D-LA (warm-started "
+                      "from the session-2 2D-LA) + 3D-GA with 3D-LA frozen, CE + 0.01 L_O + 10 L_3D; batch 32, AdamW "
+                      "lr 2e-4 cosine, cue dropout 0.1, 3D-GA input dropout 0.3, text dropout on cue rows 0.3 neutral "
+                      "/ 0.2 empty",
             "training": {"steps": st["step"], "val": st["eval"], "config": st["config"]}}
     if args.results and args.results.exists():
         card["evaluation"] = {"command": "make eval", **json.loads(args.results.read_text())}
-    print(json.dumps(export_cue_graph(args.out, base, bundle.local, card), indent=1))
+    if args.ood_results and args.ood_results.exists():
+        card["evaluation_ood"] = {"command": "make eval-ood", **json.loads(args.ood_results.read_text())}
+    if previous:
+        card["previous"] = previous
+    print(json.dumps(export_cue_graph(args.out, base, bundle.local, card), indent=1)[:2000])
     return 0
 
 

@@ -27,19 +27,20 @@ import torch
 
 from anyact_runtime.cue import normalized
 from anyact_runtime.features import FPS, features_to_motion
-from anyact_runtime.metrics import JD_VIEWS, _ortho_project, compute_metrics, dominant_frequency
-from anyact_runtime.projection import AugmentParams, project_cue
+from anyact_runtime.cue import normalize_local_3d
+from anyact_runtime.metrics import JD_VIEWS, compute_metrics, dominant_frequency
+from anyact_runtime.projection import AugmentParams, orthographic_view_project, project_cue
 from anyact_runtime.skeleton import CUE_JOINT_INDICES
 
 from .common import FeatureSet
-from .generator import ResidualTransformer, load_transformer
 from .reference import reference_tokens
-from .tokens import load_tokenizer
-from .train_adapters import AdapterBundle, ConditionSet, load_base
+from .tokens import embed_texts
+from .train_adapters import AdapterBundle
 
 METHODS = {
     "a": ("text-only base", None),
-    "b": ("2D-LA (full method, shipped)", "adapter2"),
+    "b0": ("2D-LA shipped in session 2 (Bandai only, no augmentation)", "onnx:models/condition/mask_transformer_cue.onnx"),
+    "b": ("2D-LA (full method)", "adapter2"),
     "b'": ("2D-LA, ablation protocol", "adapter2_short"),
     "c": ("without L_3D", "adapter2_no_l3d"),
     "d": ("without 3D-GA", "adapter2_no_ga"),
@@ -48,31 +49,52 @@ METHODS = {
     "g": ("3D-LA fed ground-truth 3D (upper bound)", "adapter1"),
 }
 PERIODIC = ("walk", "run", "wave")
+NEUTRAL = "a person moves"
+
+
+def load_frozen_base(models: Path):
+    """The frozen base (masked + residual transformers, decoder), recovered exactly from the
+    shipped graphs (`recover.py`), and the feature mean / std the decoder works in."""
+    from .recover import decoder_from_onnx, mask_transformer_from_onnx, residual_transformer_from_onnx
+    base = mask_transformer_from_onnx(models / "base" / "mask_transformer.onnx").eval()
+    residual = residual_transformer_from_onnx(models / "base" / "residual_transformer.onnx").eval()
+    tok, mean, std = decoder_from_onnx(models / "base" / "decoder.onnx")
+    for p in list(base.parameters()) + list(residual.parameters()):
+        p.requires_grad_(False)
+    return base, residual, tok, mean, std
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("data/processed"))
-    ap.add_argument("--tokens", type=Path, default=Path("data/tokens"))
-    ap.add_argument("--condition", type=Path, default=Path("data/condition"))
+    ap.add_argument("--models", type=Path, default=Path("models"), help="the shipped frozen base (and session-2 2D-LA)")
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--takes", type=int, default=100)
+    ap.add_argument("--source", default="bandai", help="test takes of this data source only (the in-distribution set)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("results/condition.md"))
     ap.add_argument("--methods", default=None, help="comma-separated subset, e.g. b,g (default: all; (a) always runs)")
     ap.add_argument("--cue-scale", type=float, default=2.0, help="the cue guidance scale (the runtime's default 2)")
+    ap.add_argument("--prompt", choices=["caption", "neutral"], default="caption",
+                    help="neutral: every method gets 'a person moves'; (a) with the true caption is added as the reference")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    base = load_base(args.runs / "mask" / "best.pt")
-    residual = load_transformer(args.runs / "residual" / "best.pt", ResidualTransformer)
-    tok = load_tokenizer(args.runs / "tokenizer" / "best.pt")
-    fs = FeatureSet(args.data, "test")
-    cs = ConditionSet(args.tokens, args.condition, "test")
-    adapters, missing, trained = {}, [], {"a": "-"}
+    base, residual, tok, fmean, fstd = load_frozen_base(args.models)
+    fs = FeatureSet(args.data, "test", fmean, fstd)
+    adapters, missing, trained = {}, [], {"a": "-", "a_caption": "-"}
     wanted = set(args.methods.split(",")) if args.methods else set(METHODS)
     for key, (_, run) in METHODS.items():
         if run is None or key not in wanted:
+            continue
+        if run.startswith("onnx:"):
+            from .recover import cue_adapter_from_onnx
+            path = Path(run[5:])
+            if not path.exists():
+                missing.append(f"({key}) {METHODS[key][0]}: {path} missing")
+                continue
+            adapters[key] = cue_adapter_from_onnx(path, base)
+            trained[key] = "session 2: 2000 (shipped graph)"
             continue
         path = args.runs / run / "best.pt"
         if not path.exists():
@@ -83,27 +105,34 @@ def main(argv=None) -> int:
         b.load_state_dict(s["model"])
         adapters[key] = b.local.eval()
         trained[key] = f"stage {s['config']['stage']}: {s['config']['args']['steps']} (best {s['step']})"
+    pool = [i for i in range(len(fs)) if fs.info[fs.names[i]].get("source", "bandai") == args.source]
     rng = np.random.default_rng(args.seed)
-    order = rng.permutation(len(fs))[: args.takes]
-    rows = {k: [] for k in METHODS if k == "a" or k in adapters}  # (a), the reference, always
+    order = [pool[j] for j in rng.permutation(len(pool))[: args.takes]]
+    keys = ["a"] + (["a_caption"] if args.prompt == "neutral" else []) + [k for k in METHODS if k in adapters]
+    rows = {k: [] for k in keys}  # (a), the reference, always
     rhythm = {k: [] for k in rows}
+    texts = sorted({c for i in order for c in fs.info[fs.names[i]]["captions"][:1]} | {NEUTRAL})
+    vec = dict(zip(texts, embed_texts(texts)))
     for count, i in enumerate(order):
         name = fs.names[i]
         info = fs.info[name]
-        n_tok = min(int(cs.lengths[i]), base.c.max_tokens)
+        n_tok = min(len(fs.take(i)) // 4, base.c.max_tokens)
         frames = 4 * n_tok
         gt = features_to_motion((fs.take(i) * fs.std + fs.mean)[:frames])
-        cue = project_cue(gt.joints(), FPS, np.random.default_rng([args.seed, count]), augment=AugmentParams.none())
+        gj = gt.joints()
+        cue = project_cue(gj, FPS, np.random.default_rng([args.seed, count]), augment=AugmentParams.none())
         cj, cm = normalized(cue)
         feat2d = np.concatenate([cj.reshape(frames, -1), cm.astype(np.float32)], axis=1)
-        feat3d = cs.local3d[cs.fstarts[i]:cs.fstarts[i] + frames]
-        text = cs.text[cs.caption_ids[i, 0]]
+        l3, m3 = normalize_local_3d(gj[:, list(CUE_JOINT_INDICES)], np.ones((frames, 10), bool))
+        feat3d = np.concatenate([l3.reshape(frames, 30), m3.astype(np.float32)], axis=1).astype(np.float32)
+        caption = info["captions"][0]
         periodic = any(info["content"].startswith(p) for p in PERIODIC)
         cue_f = dominant_frequency(cj.reshape(frames, -1), FPS) if periodic and frames >= 2 * FPS / 0.3 else None
         for key in rows:
             draws = np.random.default_rng([args.seed, count, 7])
+            text = vec[caption if (args.prompt == "caption" or key == "a_caption") else NEUTRAL]
             kw = {}
-            if key != "a":
+            if key not in ("a", "a_caption"):
                 kw = {"adapter": adapters[key], "cue": feat3d if key == "g" else feat2d, "cue_scale": args.cue_scale}
             tokens = reference_tokens(base, residual, text, n_tok, lambda s: draws.random(s), **kw)
             with torch.no_grad():
@@ -113,7 +142,7 @@ def main(argv=None) -> int:
             rows[key].append(met)
             if cue_f is not None:
                 yaw, pitch = JD_VIEWS[met["jd_min_view"]]
-                proj = _ortho_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [1]], yaw, pitch)
+                proj = orthographic_view_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [1]], yaw, pitch)
                 gen_f = dominant_frequency(proj.reshape(frames, -1), FPS)
                 rhythm[key].append(abs(gen_f - cue_f) <= 0.1 * cue_f)
         print(f"{count + 1}/{len(order)} {name}", flush=True)
@@ -126,15 +155,23 @@ def main(argv=None) -> int:
     a = summary["a"]
     lines = [f"# Motion condition learning — evaluation\n",
              f"Command: `python -m anyact_training.eval_condition --takes {args.takes} --seed {args.seed}"
-             f"{' --methods ' + args.methods if args.methods else ''}{' --cue-scale %g' % args.cue_scale if args.cue_scale != 2 else ''}` "
-             f"({len(order)} test takes, seeded camera, augmentation off, same seed per method).\n",
+             f"{' --methods ' + args.methods if args.methods else ''}{' --cue-scale %g' % args.cue_scale if args.cue_scale != 2 else ''}"
+             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}` "
+             f"({len(order)} {args.source} test takes, seeded camera, augmentation off, same seed per method; "
+             f"prompt: {'the take' + chr(39) + 's first caption' if args.prompt == 'caption' else repr(NEUTRAL) + ' for every method but (a_caption)'}; "
+             f"the frozen base recovered from models/base).\n",
              "| method | steps | JD-Min | JD-Min / (a) | Jitter | R-Jitter | FSR | R-FSR | FFL | R-FFL | FSD | R-FSD | rhythm within 10% |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, s in summary.items():
         r = lambda m: s[m] / a[m] if a[m] > 0 else float("nan")  # noqa: E731
-        lines.append(f"| ({key}) {METHODS[key][0]} | {trained[key]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | {s['jitter']:.2f} | {r('jitter'):.3f} | "
+        label = "text-only base, true caption (reference)" if key == "a_caption" else METHODS[key][0]
+        lines.append(f"| ({key}) {label} | {trained[key]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | {s['jitter']:.2f} | {r('jitter'):.3f} | "
                      f"{s['fsr']:.4f} | {r('fsr'):.3f} | {s['ffl']:.4f} | {r('ffl'):.3f} | {s['fsd']:.4f} | {r('fsd'):.3f} | "
                      f"{s['rhythm_share']:.2f} ({s['rhythm_cases']}) |")
+    if args.prompt == "neutral":
+        ref = summary["a_caption"]["jd_min"]
+        lines.append("\nCue + neutral prompt against text-only with the true caption (target <= 0.8): " + ", ".join(
+            f"({k}) {summary[k]['jd_min'] / ref:.3f}" for k in summary if k not in ("a", "a_caption")))
     for m in missing:
         lines.append(f"\nMissing: {m}")
     args.out.parent.mkdir(parents=True, exist_ok=True)

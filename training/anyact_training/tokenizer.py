@@ -115,6 +115,7 @@ class ResidualVQ(nn.Module):
         super().__init__()
         self.c = c
         self.books = nn.ModuleList([EMACodebook(c.codebook_size, c.code_dim, c.ema_decay) for _ in range(c.num_quantizers)])
+        self.frozen = False  # True: the codebooks are fixed (no EMA updates, no dead-code reset) even in training
 
     def forward(self, z, n_active: int | None = None):
         """z: (B, N, C). Returns quantised z (straight-through), indices (B, N, Q), commit loss."""
@@ -129,7 +130,7 @@ class ResidualVQ(nn.Module):
                 idxs.append(torch.full((flat.shape[0],), -1, dtype=torch.long, device=z.device))
                 continue
             idx = book.nearest(residual.detach())
-            if self.training:
+            if self.training and not self.frozen:
                 book.update(residual.detach(), idx)
                 idx = book.nearest(residual.detach())
             code = book.codes[idx]

@@ -5,10 +5,16 @@
                                                                        # CE + 0.01 L_O + 10 L_3D
     ... --ablation no_l3d | no_ga | no_lo | ga_frozen                   # the ablations of `make eval`
 
-Needs data/tokens (python -m anyact_training.tokens), data/condition
-(python -m anyact_training.condition_data) and runs/mask/best.pt. Each run resumes from
+Needs data/adapter (`make adapter-data`: base tokens + conditions of every source, augmented
+copies, the procedural families) and the frozen base: `--base models/base/mask_transformer.onnx`
+(the default; recovered exactly from the shipped graph, `recover.py`) or a runs/mask/best.pt.
+`--init-cue PATH` warm-starts from the shipped cue graph's 2D-LA: stage 2 copies it whole, stage 1
+copies its blocks into the 3D-LA (its condition encoder starts fresh). Each run resumes from
 <out>/last.pt. Condition dropout: the local cue is dropped with probability 0.1 (so guidance can
 switch it off) and the global adapter's input with probability 0.3 (it is absent at inference).
+Text dropout on the rows that keep their cue (`augment.text_for_cue_row`): the caption becomes the
+neutral prompt with probability 0.3 and the empty prompt (the unconditional vector) with 0.2, so
+the cue branch cannot lean on the caption to pick the motion.
 """
 from __future__ import annotations
 
@@ -20,6 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
 from .adapters import Adapter, adapted_logits, alignment_loss, freeze, orthogonality_loss
 from .common import train_loop
 from .generator import MaskTransformer, load_transformer
@@ -34,13 +41,21 @@ LAMBDA_3D = 10.0
 class ConditionSet(TokenSet):
     """Tokens + frame-aligned conditions (token i covers frames 4i .. 4i + 3)."""
 
-    def __init__(self, tokens: Path, condition: Path, split: str):
+    def __init__(self, tokens: Path, condition: Path | None, split: str):
         super().__init__(tokens, split)
-        c = np.load(condition / f"{split}.npz")
-        if list(c["names"]) != self.names or not np.array_equal(c["lengths"] // 4, self.lengths):
-            raise SystemExit(f"{condition / (split + '.npz')} and {tokens / (split + '.npz')} come from different "
-                             f"`make data` builds: rebuild both (make tokens condition-data)")
-        self.fstarts = c["starts"]
+        if condition is None:  # one file holds both (`make adapter-data`)
+            c = np.load(tokens / f"{split}.npz")
+            self.fstarts = c["fstarts"]
+            self.sources = list(c["sources"])
+        else:
+            c = np.load(condition / f"{split}.npz")
+            if list(c["names"]) != self.names or not np.array_equal(c["lengths"] // 4, self.lengths):
+                raise SystemExit(f"{condition / (split + '.npz')} and {tokens / (split + '.npz')} come from different "
+                                 f"`make data` builds: rebuild both (make tokens condition-data)")
+            self.fstarts = c["starts"]
+            self.sources = ["bandai"] * len(self.names)
+        caps = list(np.load(tokens / "captions.npz")["captions"])
+        self.neutral = self.text[caps.index(NEUTRAL_PROMPT)] if NEUTRAL_PROMPT in caps else None
         self.local3d, self.glob, self.local2d = c["local3d"], c["global_"], c["local2d"]
 
     def cond_batch(self, rng, size: int, max_tokens: int, pad_id: int, takes=None):
@@ -69,7 +84,23 @@ class ConditionSet(TokenSet):
 
 
 def load_base(path: Path) -> MaskTransformer:
+    """The frozen base masked transformer: a shipped graph (.onnx, recovered exactly) or a checkpoint."""
+    if Path(path).suffix == ".onnx":
+        from .recover import mask_transformer_from_onnx
+        return freeze(mask_transformer_from_onnx(Path(path)))
     return freeze(load_transformer(path, MaskTransformer))
+
+
+def warm_start(bundle: "AdapterBundle", base: MaskTransformer, cue_graph: Path, stage: int) -> None:
+    """Initialise the local adapter from the shipped 2D-LA (see the module docstring)."""
+    from .recover import cue_adapter_from_onnx
+    shipped = cue_adapter_from_onnx(cue_graph, base)
+    if stage == 2:
+        bundle.local.load_state_dict(shipped.state_dict())
+        return
+    own = bundle.local.state_dict()
+    own.update({k: v for k, v in shipped.state_dict().items() if not k.startswith("encoder.")})
+    bundle.local.load_state_dict(own)
 
 
 class AdapterBundle(torch.nn.Module):
@@ -85,9 +116,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stage", type=int, choices=[1, 2], required=True)
     ap.add_argument("--ablation", default="none", choices=["none", "no_l3d", "no_ga", "no_lo", "ga_frozen"])
-    ap.add_argument("--tokens", type=Path, default=Path("data/tokens"))
-    ap.add_argument("--condition", type=Path, default=Path("data/condition"))
-    ap.add_argument("--base", type=Path, default=Path("runs/mask/best.pt"))
+    ap.add_argument("--tokens", type=Path, default=Path("data/adapter"), help="make adapter-data's output")
+    ap.add_argument("--condition", type=Path, default=None, help="separate condition caches (the session-2 layout)")
+    ap.add_argument("--base", type=Path, default=Path("models/base/mask_transformer.onnx"))
+    ap.add_argument("--init-cue", type=Path, default=None, help="warm start from this cue graph's 2D-LA")
+    ap.add_argument("--text-dropout", type=int, choices=[0, 1], default=1, help="text dropout on the cue rows")
     ap.add_argument("--stage1", type=Path, default=None, help="stage-1 run folder (default runs/adapter1[_<ablation>])")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--steps", type=int, default=2000)
@@ -106,6 +139,8 @@ def main(argv=None) -> int:
     train = ConditionSet(args.tokens, args.condition, "train")
     val = ConditionSet(args.tokens, args.condition, "val")
     bundle = AdapterBundle(base, args.stage, args.ablation)
+    if args.init_cue and not (out / "last.pt").exists():
+        warm_start(bundle, base, args.init_cue, args.stage)
     la3d = None
     if args.stage == 2:
         s1 = torch.load((args.stage1 or Path("runs") / f"adapter1{s1_suffix}") / "best.pt", map_location="cpu", weights_only=False)
@@ -126,8 +161,15 @@ def main(argv=None) -> int:
         tok, lens, text, drop, l3, gl, l2 = batch
         b = len(lens)
         x, target = corrupt(tok, lens, c, rng)
-        emb = base.embed(x, text, drop)
         cue_drop = torch.from_numpy((rng.random(b) < CUE_DROP).astype(np.float32)) if train_mode else torch.zeros(b)
+        if train_mode and args.text_dropout and train.neutral is not None:
+            u = torch.from_numpy(rng.random(b))
+            keep_cue = cue_drop == 0
+            neutral = keep_cue & (u < TEXT_NEUTRAL_PROB)
+            empty = keep_cue & (u >= TEXT_NEUTRAL_PROB) & (u < TEXT_NEUTRAL_PROB + TEXT_EMPTY_PROB)
+            text = torch.where(neutral[:, None], torch.from_numpy(train.neutral)[None].expand_as(text), text)
+            drop = torch.where(empty, torch.ones_like(drop), drop)
+        emb = base.embed(x, text, drop)
         local_in = l3 if args.stage == 1 else l2
         res_local = bundle.local(emb, local_in, lens, cue_drop)
         sets = [res_local]

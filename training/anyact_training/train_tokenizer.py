@@ -2,7 +2,13 @@
 
     python -m anyact_training.train_tokenizer --data data/processed --out runs/tokenizer [--steps N]
 
-Resumes from runs/tokenizer/last.pt if present. Eval on the val split every 500 steps:
+    python -m anyact_training.train_tokenizer --frozen-decoder models/base/decoder.onnx --out runs/encoder
+
+Resumes from runs/tokenizer/last.pt if present. With `--frozen-decoder` only a new encoder is
+trained, against the shipped decoder and codebooks (`recover.decoder_from_onnx`), so that the
+tokens it gives are those of the frozen base generator: this is how motion that the base was
+never trained on (new data, augmented takes) gets base tokens for the adapters. Features are then
+normalised by the graph's own mean / std, not by the current data build's statistics. Eval on the val split every 500 steps:
 root-aligned MPJPE (mm) of the forward-kinematics joints of decoded features (what the BVH
 gets), global MPJPE, and foot-contact accuracy.
 """
@@ -22,6 +28,7 @@ from .common import FeatureSet, train_loop
 from .tokenizer import RVQVAE, TokenizerConfig
 
 HIPS = 1
+FROZEN_COMMIT = 0.25  # commitment weight when the codebooks are fixed (--frozen-decoder)
 
 
 def evaluate_tokenizer(model: RVQVAE, val: FeatureSet, max_takes: int | None = None) -> dict:
@@ -56,28 +63,56 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=2e-4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--frozen-decoder", type=Path, default=None,
+                    help="train only an encoder against this shipped decoder graph (models/base/decoder.onnx)")
     ap.add_argument("--eval-takes", type=int, default=None, help="limit val takes per eval (default: all)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    cfg = TokenizerConfig()
-    model = RVQVAE(cfg)
-    train, val = FeatureSet(args.data, "train"), FeatureSet(args.data, "val")
+    if args.frozen_decoder:
+        from .recover import decoder_from_onnx
+        model, mean, std = decoder_from_onnx(args.frozen_decoder)
+        cfg = model.c
+        model.rvq.frozen = True
+        for p in list(model.decoder.parameters()):
+            p.requires_grad_(False)
+        params = list(model.encoder.parameters())
+    else:
+        cfg = TokenizerConfig()
+        model = RVQVAE(cfg)
+        mean = std = None
+        params = list(model.parameters())
+    train, val = FeatureSet(args.data, "train", mean, std), FeatureSet(args.data, "val", mean, std)
     print(f"tokenizer: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters; "
           f"train windows from {int((train.lengths >= args.window).sum())}/{len(train)} takes "
           f"(shorter than {args.window} frames: {int((train.lengths < args.window).sum())})", flush=True)
-    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, betas=(0.9, 0.99), weight_decay=0.0)
+    opt = torch.optim.AdamW(params, lr=args.lr, betas=(0.9, 0.99), weight_decay=0.0)
+
+    def rec_loss(rec, x):
+        return (F.smooth_l1_loss(rec, x)
+                + 0.5 * F.smooth_l1_loss(rec[:, 1:, 4:190] - rec[:, :-1, 4:190], x[:, 1:, 4:190] - x[:, :-1, 4:190]))
 
     def step_fn(step: int) -> dict:
         rng = np.random.default_rng(args.seed * 1_000_003 + step)
         x = torch.from_numpy(train.windows(rng, args.batch, args.window))
-        rec, _, commit = model(x)
-        l_rec = F.smooth_l1_loss(rec, x)
-        l_vel = F.smooth_l1_loss(rec[:, 1:, 4:190] - rec[:, :-1, 4:190], x[:, 1:, 4:190] - x[:, :-1, 4:190])
-        loss = l_rec + 0.5 * l_vel + cfg.commit_beta * commit
-        return {"loss": loss, "rec": l_rec.detach(), "vel": l_vel.detach(), "commit": commit.detach()}
+        if not args.frozen_decoder:
+            rec, _, commit = model(x)
+            l_rec = F.smooth_l1_loss(rec, x)
+            l_vel = F.smooth_l1_loss(rec[:, 1:, 4:190] - rec[:, :-1, 4:190], x[:, 1:, 4:190] - x[:, :-1, 4:190])
+            loss = l_rec + 0.5 * l_vel + cfg.commit_beta * commit
+            return {"loss": loss, "rec": l_rec.detach(), "vel": l_vel.detach(), "commit": commit.detach()}
+        # Fixed codebooks cannot follow the encoder (no EMA), so the straight-through gradient alone
+        # lets its output drift off the codebook lattice: the decoder also reads the unquantised
+        # output (a gradient that means something), and a VQ-VAE-strength commitment (0.25) holds
+        # the output near the codes. The quantised reconstruction is the objective that counts.
+        z = model.encoder(x)
+        zq, _, commit = model.rvq(z)
+        l_q = rec_loss(model.decoder(zq), x)
+        l_c = rec_loss(model.decoder(z), x)
+        loss = l_q + 0.5 * l_c + FROZEN_COMMIT * commit
+        return {"loss": loss, "rec_q": l_q.detach(), "rec_cont": l_c.detach(), "commit": commit.detach()}
 
-    config = {"tokenizer": cfg.to_dict(), "args": {k: str(v) for k, v in vars(args).items()}}
+    config = {"tokenizer": cfg.to_dict(), "frozen_decoder": str(args.frozen_decoder or ""), "args": {k: str(v) for k, v in vars(args).items()}}
     final = train_loop(out=args.out, model=model, opt=opt, steps=args.steps, lr=args.lr, warmup=300,
                        step_fn=step_fn, eval_fn=lambda: evaluate_tokenizer(model, val, args.eval_takes),
                        config=config)

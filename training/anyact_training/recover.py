@@ -1,0 +1,243 @@
+"""Torch modules from the shipped ONNX graphs: the frozen base and the shipped 2D-LA as a warm start.
+
+The shipped graphs are the only copy of the trained weights that the repository keeps (runs/ is
+git-ignored and does not survive a machine). The base generator is frozen after its training (the
+method), so a later adapter or tokenizer-encoder run needs the exact torch modules back:
+
+* `mask_transformer_from_onnx(models/base/mask_transformer.onnx)` -> MaskTransformer
+* `decoder_from_onnx(models/base/decoder.onnx)` -> (RVQVAE whose decoder and codebooks are the
+  shipped ones and whose encoder is untrained, mean, std); `train_tokenizer --frozen-decoder`
+  trains an encoder against it
+* `cue_adapter_from_onnx(models/condition/mask_transformer_cue.onnx, base)` -> the 2D-LA Adapter
+
+How: torch.onnx names every parameter it stores unchanged, except the weights of `nn.Linear`
+layers, which it stores transposed under generated names (`onnx::MatMul_<n>`). We export a module
+of the same configuration with known random weights through the same exporter, identify each
+generated name's parameter by value, and read the shipped graph by the same names. Every
+recovery is checked: the recovered module, re-run through the shipped graph on random inputs,
+must agree within 1e-4 (`check_parity`), else an error says so.
+"""
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from anyact_runtime.errors import AnyActError
+
+from .generator import MaskTransformer, TransformerConfig
+from .tokenizer import RVQVAE, TokenizerConfig
+
+
+class RecoveryError(AnyActError):
+    pass
+
+
+def _initializers(path: Path) -> dict[str, np.ndarray]:
+    import onnx
+    from onnx import numpy_helper
+    model = onnx.load(str(path))
+    return {i.name: numpy_helper.to_array(i).astype(np.float32) for i in model.graph.initializer}
+
+
+def _name_map(module: torch.nn.Module, export) -> dict[str, tuple[str, bool]]:
+    """onnx initializer name -> (parameter/buffer name, transposed) for `module` as `export`
+    writes it. `export(module, path)` must write the graph exactly like the shipped one."""
+    with torch.no_grad():
+        g = torch.Generator().manual_seed(1234)
+        for p in module.parameters():  # distinct values so each tensor is identifiable
+            p.copy_(torch.randn(p.shape, generator=g))
+    state = {k: v.detach().numpy().astype(np.float32) for k, v in module.state_dict().items()}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "probe.onnx"
+        export(module, path)
+        probe = _initializers(path)
+    out: dict[str, tuple[str, bool]] = {}
+    for name, arr in probe.items():
+        if name in state:
+            out[name] = (name, False)
+            continue
+        hits = [k for k, v in state.items() if v.ndim == 2 and v.T.shape == arr.shape and np.array_equal(v.T, arr)]
+        hits += [k for k, v in state.items() if v.shape == arr.shape and np.array_equal(v, arr)]
+        if len(hits) != 1:
+            raise RecoveryError(f"cannot identify the parameter behind initializer {name!r} {arr.shape}: {hits}")
+        out[name] = (hits[0], state[hits[0]].shape != arr.shape or not np.array_equal(state[hits[0]], arr))
+    return out
+
+
+def _load(module: torch.nn.Module, export, shipped: Path, prefix: str = "") -> torch.nn.Module:
+    """Fill `module` (of the shipped configuration) from the graph `shipped`. `prefix`: the name
+    under which `module` sits in the exported wrapper (e.g. "base." in the cue graph)."""
+    names = _name_map(module, export)
+    inits = _initializers(shipped)
+    state = {k: v.clone() for k, v in module.state_dict().items()}
+    filled = set()
+    for onnx_name, (param, transposed) in names.items():
+        if not param.startswith(prefix):
+            continue
+        if onnx_name not in inits:
+            raise RecoveryError(f"{shipped}: initializer {onnx_name!r} is missing: the graph was not written by "
+                                f"this exporter for this configuration")
+        arr = inits[onnx_name].T if transposed else inits[onnx_name]
+        key = param[len(prefix):]
+        if tuple(state[key].shape) != arr.shape:
+            raise RecoveryError(f"{shipped}: {onnx_name} has shape {arr.shape}, {key} needs {tuple(state[key].shape)}")
+        state[key] = torch.from_numpy(np.ascontiguousarray(arr))
+        filled.add(key)
+    missing = [k for k in state if k not in filled and not k.endswith(("initialised", "ema_sum", "ema_count"))]
+    if missing:
+        raise RecoveryError(f"{shipped}: no weights found for {missing[:5]}{'...' if len(missing) > 5 else ''}")
+    module.load_state_dict(state)
+    return module.eval()
+
+
+def base_config(models: Path = Path("models")) -> tuple[TransformerConfig, TokenizerConfig]:
+    card = json.loads((Path(models) / "base" / "base.json").read_text())
+    return TransformerConfig(**card["config"]["transformer"]), TokenizerConfig(**card["config"]["tokenizer"])
+
+
+def mask_transformer_from_onnx(path: Path, c: TransformerConfig | None = None) -> MaskTransformer:
+    from anyact_export.generator import _export, example_inputs
+    path = Path(path)
+    c = c or base_config(path.parent.parent)[0]
+
+    def export(m, p):
+        tokens, text, drop, lengths, _ = example_inputs(c)
+        b_n = {0: "batch", 1: "tokens"}
+        _export(m, (tokens[..., 0], text, drop, lengths), p, ["tokens", "text", "drop", "lengths"], ["logits"],
+                {"tokens": b_n, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": b_n})
+    model = _load(MaskTransformer(c), export, path)
+    check_parity(path, lambda *a: model(*a), "mask", c)
+    return model
+
+
+class _Decoder(torch.nn.Module):
+    def __init__(self, tok: RVQVAE, mean, std):
+        super().__init__()
+        self.tok = tok
+        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
+        self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
+
+    def forward(self, tokens):
+        return self.tok.decode(tokens) * self.std + self.mean
+
+
+def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RVQVAE, np.ndarray, np.ndarray]:
+    """RVQVAE with the shipped decoder and codebooks (encoder untrained), and the feature
+    mean / std the graph de-normalises with."""
+    from anyact_export.generator import _export
+    path = Path(path)
+    tc = tc or base_config(path.parent.parent)[1]
+    inits = _initializers(path)
+    wrapper = _Decoder(RVQVAE(tc), inits["mean"], inits["std"])
+
+    def export(m, p):
+        tokens = torch.zeros(1, 5, tc.num_quantizers, dtype=torch.long)
+        _export(m, (tokens,), p, ["tokens"], ["features"], {"tokens": {0: "batch", 1: "tokens"}, "features": {0: "batch", 1: "frames"}})
+    # codebooks are buffers: give them distinct values for the probe, then read them by name
+    with torch.no_grad():
+        for book in wrapper.tok.rvq.books:
+            book.codes.normal_()
+    names = _name_map(wrapper, export)
+    state = wrapper.state_dict()
+    for onnx_name, (param, transposed) in names.items():
+        arr = inits[onnx_name].T if transposed else inits[onnx_name]
+        state[param] = torch.from_numpy(np.ascontiguousarray(arr))
+    for book in range(tc.num_quantizers):  # the EMA state matches the shipped codes
+        key = f"tok.rvq.books.{book}."
+        state[key + "codes"] = torch.from_numpy(inits[key + "codes"])
+        state[key + "ema_sum"] = state[key + "codes"].clone()
+        state[key + "ema_count"] = torch.ones(tc.codebook_size)
+        state[key + "initialised"] = torch.tensor(True)
+    wrapper.load_state_dict(state)
+    wrapper.eval()
+    check_parity(path, lambda tokens: wrapper(tokens), "decoder", tc)
+    from .tokenizer import Encoder
+    wrapper.tok.encoder = Encoder(tc)  # the probe filled it with unit-variance noise: a fresh init
+    return wrapper.tok, inits["mean"], inits["std"]
+
+
+def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
+    """The shipped 2D-LA (models/condition/mask_transformer_cue.onnx) as an Adapter on `base`."""
+    from anyact_export.adapter import CueMaskGraph, export_cue_graph  # noqa: F401 (same exporter)
+    from anyact_export.generator import _export
+
+    from .adapters import Adapter
+    path = Path(path)
+    adapter = Adapter(base, "local2d")
+    wrapper = CueMaskGraph(MaskTransformer(base.c), adapter)
+
+    def export(m, p):
+        c = base.c
+        g = torch.Generator().manual_seed(0)
+        b, n = 3, 7
+        args = (torch.randint(0, c.num_codes, (b, n), generator=g), torch.randn(b, c.text_dim, generator=g),
+                torch.tensor([1.0, 0.0, 0.0]), torch.full((b,), n, dtype=torch.long),
+                torch.randn(b, 4 * n, 30, generator=g), torch.tensor([1.0, 1.0, 0.0]))
+        bn = {0: "batch", 1: "tokens"}
+        _export(m, args, p, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
+                {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
+                 "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
+    _load(wrapper, export, path)
+    # the shipped graph's base must be the frozen base we were given
+    for (k, a), b in zip(wrapper.base.state_dict().items(), base.state_dict().values()):
+        if not torch.allclose(a, b, atol=1e-6):
+            raise RecoveryError(f"{path}: its base weights ({k}) differ from the given base model")
+    wrapper.base = base
+    check_parity(path, lambda *a: wrapper(*a), "cue", base.c)
+    return adapter.eval()
+
+
+def check_parity(path: Path, fn, kind: str, c, tol: float = 1e-4) -> float:
+    """Run the shipped graph and the recovered torch module on the same random inputs."""
+    import onnxruntime as ort
+    g = torch.Generator().manual_seed(7)
+    if kind == "decoder":
+        tokens = torch.randint(0, c.codebook_size, (2, 9, c.num_quantizers), generator=g)
+        feeds = {"tokens": tokens}
+    else:
+        b, n = 3, 9
+        feeds = {"tokens": torch.randint(0, c.num_codes, (b, n), generator=g), "text": torch.randn(b, c.text_dim, generator=g),
+                 "drop": torch.tensor([1.0, 0.0, 0.0]), "lengths": torch.tensor([n, n - 2, n])}
+        if kind == "cue":
+            feeds["cue"] = torch.randn(b, 4 * n, 30, generator=g)
+            feeds["cue_drop"] = torch.tensor([1.0, 1.0, 0.0])
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    ref = sess.run(None, {k: v.numpy() for k, v in feeds.items()})[0]
+    with torch.no_grad():
+        got = fn(*feeds.values()).numpy()
+    err = float(np.abs(ref - got).max())
+    if not err <= tol * max(1.0, float(np.abs(ref).max())):
+        raise RecoveryError(f"{path}: recovered torch module differs from the graph by {err:.3g} (> {tol})")
+    return err
+
+
+def residual_transformer_from_onnx(path: Path, c: TransformerConfig | None = None):
+    from anyact_export.generator import _export, example_inputs
+
+    from .generator import ResidualTransformer
+    path = Path(path)
+    c = c or base_config(path.parent.parent)[0]
+
+    def export(m, p):
+        tokens, text, drop, lengths, q = example_inputs(c)
+        b_n = {0: "batch", 1: "tokens"}
+        _export(m, (tokens, q, text, drop, lengths), p, ["tokens", "q", "text", "drop", "lengths"], ["logits"],
+                {"tokens": b_n, "q": {0: "batch"}, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
+                 "logits": b_n})
+    model = _load(ResidualTransformer(c), export, path)
+    import onnxruntime as ort
+    g = torch.Generator().manual_seed(7)
+    b, n = 3, 9
+    feeds = {"tokens": torch.randint(0, c.num_codes, (b, n, c.num_quantizers), generator=g),
+             "q": torch.tensor([1, 3, 5]), "text": torch.randn(b, c.text_dim, generator=g),
+             "drop": torch.tensor([1.0, 0.0, 0.0]), "lengths": torch.tensor([n, n - 2, n])}
+    ref = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, {k: v.numpy() for k, v in feeds.items()})[0]
+    with torch.no_grad():
+        err = float(np.abs(ref - model(*feeds.values()).numpy()).max())
+    if not err <= 1e-4 * max(1.0, float(np.abs(ref).max())):
+        raise RecoveryError(f"{path}: recovered residual transformer differs from the graph by {err:.3g}")
+    return model
