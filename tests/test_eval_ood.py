@@ -277,3 +277,15 @@ def test_missing_data_and_bad_results_file(tmp_path, capsys):
     rc = E.main(["--quick", "--parts", "authored", "--families", "hops", "--out", str(out)], log=lambda m: None)
     assert rc == 2 and "not readable JSON" in capsys.readouterr().err
     assert out.with_suffix(".json").read_text() == "{not json"  # never overwritten
+
+
+def test_every_class_of_the_real_reader_has_a_prompt():
+    """With `make ood-data` output present: load_hdm05's classes all map onto the prompt table."""
+    from tests.conftest import DATA
+    root = DATA / "ood" / "hdm05"
+    if not (root / "index.json").exists():
+        pytest.skip(f"HDM05 data missing at {root}: run `make ood-data`")
+    takes = E.load_hdm05_takes(root)
+    families = {E.hdm05_family(t["cls"])[0] for t in takes}
+    assert families == {v[0] for v in E.HDM05_PROMPTS.values()}
+    assert all(abs(t["motion"].fps - 20.0) < 1e-9 for t in takes)

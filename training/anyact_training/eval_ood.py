@@ -619,7 +619,10 @@ def load_hdm05_takes(root: Path) -> list[dict]:
                          f"skip this part with --parts authored") from None
     if not Path(root).exists():
         raise ValueError(f"HDM05 data not found at {root}: run `make ood-data` (or skip it with --parts authored)")
-    return load_hdm05(root)
+    try:
+        return load_hdm05(root)
+    except AnyActError as e:
+        raise ValueError(f"{e} (or skip HDM05 with --parts authored)") from None
 
 
 def run_hdm05(gen: Generator, takes: list[dict], args, log) -> tuple[list[dict], list[dict], list[str]]:
@@ -818,9 +821,13 @@ def render_markdown(store: dict) -> str:
     row("leave-content-out: JD-Min ratio, neutral prompt", "report", [loco_cell(lab) for lab in labels])
     row("cue graph", "", [f"`{runs[lab]['graph']}`" for lab in labels])
     row("options", "", [", ".join(f"{k}={v}" for k, v in runs[lab]["options"].items()) or "defaults" for lab in labels])
-    row("run time", "<= ~15 min", [f"{runs[lab]['wall_s'] / 60:.1f} min ({runs[lab]['timing']['cue_calls']} cue + "
-                                  f"{runs[lab]['timing']['text_calls']} text generations, threads "
-                                  f"{runs[lab]['threads']})" for lab in labels])
+    def time_cell(run):
+        cpu = run.get("cpu_s")
+        cpu_s = f", CPU {cpu / 60:.1f} min" if cpu is not None and np.isfinite(cpu) else ""
+        return (f"{run['wall_s'] / 60:.1f} min wall{cpu_s} ({run['timing']['cue_calls']} cue + "
+                f"{run['timing']['text_calls']} text generations, {run['threads']} thread(s))")
+
+    row("run time (2 cores; wall time grows with other load)", "<= ~15 min", [time_cell(runs[lab]) for lab in labels])
 
     for lab in labels:
         run = runs[lab]
@@ -1032,7 +1039,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
             print(f"eval_ood: error: {e}", file=sys.stderr)
             return 2
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     gen = Generator(options)
     families, cases, not_run, notes = [], [], {}, []
     with gen.graph(args.graph):
@@ -1067,7 +1074,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
         reason = "no --graph-loco given (the leave-content-out graph is trained separately)" \
             if args.graph_loco is None else "not asked for (--parts)"
         loco = {"status": "not run", "reason": reason}
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     timing = dict(gen.timing)
     if timing["cue_calls"]:
         timing["cue_s_per_10s_motion"] = timing["cue_s"] / (timing["cue_frames"] / FPS) * 10.0
@@ -1076,7 +1083,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "graph": str(args.graph) if args.graph else "models/condition (shipped)",
         "options": options, "threads": args.threads or sessions.INTRA_OP_THREADS,
-        "seeds": args.seed_list, "wall_s": wall, "timing": timing, "notes": notes, "not_run": not_run,
+        "seeds": args.seed_list, "wall_s": wall, "cpu_s": cpu, "timing": timing, "notes": notes, "not_run": not_run,
         "families": families, "summary": summarize(families), "loco": loco, "cases": cases,
     }
     store["runs"][args.label] = _clean(run)
