@@ -53,6 +53,40 @@ def evaluate_tokenizer(model: RVQVAE, val: FeatureSet, max_takes: int | None = N
             "contact_acc": float(np.mean(acc)), "takes": len(errs), "score": 1000 * float(np.mean(errs))}
 
 
+class _Concat:
+    """Train windows over the data build plus extra (normalised) takes."""
+
+    def __init__(self, base: FeatureSet, extra: list[np.ndarray]):
+        self.mean, self.std, self.names, self.info = base.mean, base.std, base.names, base.info
+        self.features = np.concatenate([base.features] + extra)
+        lengths = np.concatenate([base.lengths, [len(x) for x in extra]]).astype(np.int64)
+        self.lengths = lengths
+        self.starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+
+    windows = FeatureSet.windows
+    take = FeatureSet.take
+
+    def __len__(self):
+        return len(self.lengths)
+
+
+def with_synthetic(train: FeatureSet, per_family: int, seed: int):
+    """Train windows plus the procedural families (seed `seed`), and a held-out set of them (another seed)."""
+    from anyact_runtime.features import motion_to_features
+
+    from .synth_motion import synthetic_takes
+
+    def feats(s, n):
+        return [((motion_to_features(t.motion) - train.mean) / train.std).astype(np.float32) for t in synthetic_takes(s, n)]
+    held = _Concat(train, [])
+    held.features = np.zeros((0, train.features.shape[1]), np.float32)
+    extra_val = feats(seed + 1000, 1)
+    held.features = np.concatenate(extra_val)
+    held.lengths = np.array([len(x) for x in extra_val], np.int64)
+    held.starts = np.concatenate([[0], np.cumsum(held.lengths)[:-1]]).astype(np.int64)
+    return _Concat(train, feats(seed, per_family)), held
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("data/processed"))
@@ -65,6 +99,12 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--frozen-decoder", type=Path, default=None,
                     help="train only an encoder against this shipped decoder graph (models/base/decoder.onnx)")
+    ap.add_argument("--tune-decoder", action="store_true",
+                    help="with --frozen-decoder: fine-tune the decoder too; the codebooks stay fixed, so the frozen "
+                         "transformers' tokens keep their meaning while the decoder learns motion outside the data")
+    ap.add_argument("--init-encoder", type=Path, default=None, help="start the encoder from this checkpoint")
+    ap.add_argument("--synthetic", type=int, default=0,
+                    help="add this many procedural takes per family (synth_motion) to the train windows")
     ap.add_argument("--eval-takes", type=int, default=None, help="limit val takes per eval (default: all)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -74,18 +114,21 @@ def main(argv=None) -> int:
         model, mean, std = decoder_from_onnx(args.frozen_decoder)
         cfg = model.c
         model.rvq.frozen = True
+        if args.init_encoder:  # e.g. runs/encoder/best.pt, before fine-tuning the decoder as well
+            st = torch.load(args.init_encoder, map_location="cpu", weights_only=False)
+            model.encoder.load_state_dict({k[len("encoder."):]: v for k, v in st["model"].items() if k.startswith("encoder.")})
         for p in list(model.decoder.parameters()):
-            p.requires_grad_(False)
-        params = list(model.encoder.parameters())
+            p.requires_grad_(bool(args.tune_decoder))
+        params = list(model.encoder.parameters()) + (list(model.decoder.parameters()) if args.tune_decoder else [])
     else:
         cfg = TokenizerConfig()
         model = RVQVAE(cfg)
         mean = std = None
         params = list(model.parameters())
     train, val = FeatureSet(args.data, "train", mean, std), FeatureSet(args.data, "val", mean, std)
-    print(f"tokenizer: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters; "
-          f"train windows from {int((train.lengths >= args.window).sum())}/{len(train)} takes "
-          f"(shorter than {args.window} frames: {int((train.lengths < args.window).sum())})", flush=True)
+    synth_val = None
+    if args.synthetic:
+        train, synth_val = with_synthetic(train, args.synthetic, args.seed)
     opt = torch.optim.AdamW(params, lr=args.lr, betas=(0.9, 0.99), weight_decay=0.0)
 
     def rec_loss(rec, x):
@@ -114,7 +157,9 @@ def main(argv=None) -> int:
 
     config = {"tokenizer": cfg.to_dict(), "frozen_decoder": str(args.frozen_decoder or ""), "args": {k: str(v) for k, v in vars(args).items()}}
     final = train_loop(out=args.out, model=model, opt=opt, steps=args.steps, lr=args.lr, warmup=300,
-                       step_fn=step_fn, eval_fn=lambda: evaluate_tokenizer(model, val, args.eval_takes),
+                       step_fn=step_fn, eval_fn=lambda: {**evaluate_tokenizer(model, val, args.eval_takes),
+                                                        **({"synthetic_val_mpjpe_mm": evaluate_tokenizer(model, synth_val)["mpjpe_mm"]}
+                                                           if synth_val is not None else {})},
                        config=config)
     print(json.dumps(final))
     return 0

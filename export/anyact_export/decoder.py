@@ -1,0 +1,62 @@
+"""Re-export only the base's decoder after `train_tokenizer --frozen-decoder --tune-decoder`.
+
+    python -m anyact_export.decoder --tokenizer runs/tokenizer_ft/last.pt --out models/base
+
+The codebooks were fixed during that fine-tuning, so the shipped masked and residual transformers'
+tokens keep their meaning; only `decoder.onnx` changes (same inputs, outputs and de-normalisation).
+The card (base.json) gets the new graph's hash and a `decoder_finetune` entry with the run's
+numbers; the previous decoder's training entry stays beside it.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from anyact_training.recover import _initializers
+from anyact_training.tokens import load_tokenizer
+
+from .generator import DecoderGraph, _export
+
+
+def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
+    st = torch.load(tokenizer_ckpt, map_location="cpu", weights_only=False)
+    graph = st["config"].get("frozen_decoder")
+    if not graph:
+        raise SystemExit(f"error: {tokenizer_ckpt} was not trained against a shipped decoder (--frozen-decoder)")
+    old = _initializers(Path(graph))
+    tok = load_tokenizer(tokenizer_ckpt)
+    for q, book in enumerate(tok.rvq.books):  # the point of the fine-tuning: the codebooks did not move
+        if not np.array_equal(book.codes.numpy(), old[f"tok.rvq.books.{q}.codes"]):
+            raise SystemExit(f"error: codebook {q} of {tokenizer_ckpt} differs from {graph}'s: the base's tokens would change meaning")
+    path = out / "decoder.onnx"
+    tokens = torch.zeros(2, 7, tok.c.num_quantizers, dtype=torch.long)
+    _export(DecoderGraph(tok, old["mean"], old["std"]), (tokens,), path, ["tokens"], ["features"],
+            {"tokens": {0: "batch", 1: "tokens"}, "features": {0: "batch", 1: "frames"}})
+    card_path = out / "base.json"
+    card = json.loads(card_path.read_text())
+    card.setdefault("graphs", {})[path.name] = {"bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    card["decoder_finetune"] = {
+        "command": "make tune-decoder, then python -m anyact_export.decoder",
+        "what": "encoder trained against the shipped decoder, then encoder + decoder fine-tuned on the train split plus "
+                "the procedural families (anyact_training.synth_motion) with the 6 codebooks fixed",
+        "steps": st["step"], "val": st.get("eval"), "args": st["config"].get("args")}
+    card_path.write_text(json.dumps(card, indent=1))
+    return card["decoder_finetune"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tokenizer", type=Path, default=Path("runs/tokenizer_ft/last.pt"))
+    ap.add_argument("--out", type=Path, default=Path("models/base"))
+    args = ap.parse_args(argv)
+    print(json.dumps(export_decoder(args.tokenizer, args.out), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
