@@ -108,3 +108,30 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
 def yaw_matrix(theta: np.ndarray) -> np.ndarray:
     """Rotation about +y by theta: maps +z to (sin theta, 0, cos theta)."""
     return axis_rotation("Y", theta)
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The shortest rotations (..., 3, 3) that turn directions ``a`` into ``b`` (both (..., 3), any
+    non-zero length). Opposite directions turn by 180 degrees about an axis perpendicular to ``a``."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True).clip(1e-12)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True).clip(1e-12)
+    a, b = np.broadcast_arrays(a, b)
+    v = np.cross(a, b)
+    c = (a * b).sum(-1)
+    # Rodrigues with k = v / |v|, sin = |v|, cos = c:  R = I + [v]x + [v]x^2 / (1 + c)
+    vx = np.zeros(a.shape[:-1] + (3, 3))
+    vx[..., 0, 1], vx[..., 0, 2] = -v[..., 2], v[..., 1]
+    vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
+    vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
+    opposite = c < -1.0 + 1e-9
+    out = np.eye(3) + vx + (vx @ vx) / np.where(opposite, 1.0, 1.0 + c)[..., None, None]
+    if np.any(opposite):
+        aa = a[opposite]
+        # any axis perpendicular to a: cross with the coordinate axis least aligned with it
+        helper = np.eye(3)[np.argmin(np.abs(aa), axis=-1)]
+        k = np.cross(aa, helper)
+        k /= np.linalg.norm(k, axis=-1, keepdims=True)
+        out[opposite] = 2.0 * k[..., :, None] * k[..., None, :] - np.eye(3)  # 180 degrees about k
+    return out
