@@ -36,11 +36,30 @@ class RecoveryError(AnyActError):
     pass
 
 
+STORAGE_NODE_PREFIX = "fp16_storage_"  # the nodes of anyact_export.compact.store_fp16
+
+
 def _initializers(path: Path) -> dict[str, np.ndarray]:
+    """Every initializer by name, as float32 with the values the graph computes with: for a graph
+    whose weights are stored compactly (anyact_export.compact: an fp16 tensor under the weight's
+    own name, read through Cast, for fp16+int8 plus Cast(int8) * scale) the storage is undone."""
     import onnx
     from onnx import numpy_helper
     model = onnx.load(str(path))
-    return {i.name: numpy_helper.to_array(i).astype(np.float32) for i in model.graph.initializer}
+    vals = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    made: dict[str, np.ndarray] = {}
+    source: dict[str, str] = {}  # a storage node's output -> the stored weight it comes from
+    storage = [n for n in model.graph.node if n.name.startswith(STORAGE_NODE_PREFIX)]
+    for n in storage:
+        args = [made[x] if x in made else vals.get(x) for x in n.input]
+        if n.op_type not in ("Cast", "Mul", "Add") or any(a is None for a in args):
+            raise RecoveryError(f"{path}: unexpected weight-storage node {n.name} ({n.op_type} of {list(n.input)})")
+        a = [x.astype(np.float32) for x in args]
+        made[n.output[0]] = a[0] if n.op_type == "Cast" else a[0] * a[1] if n.op_type == "Mul" else a[0] + a[1]
+        source[n.output[0]] = source.get(n.input[0], n.input[0])
+    consumed = {x for n in storage for x in n.input}
+    vals.update({source[k]: v for k, v in made.items() if k not in consumed})
+    return {k: v.astype(np.float32) for k, v in vals.items()}
 
 
 def _name_map(module: torch.nn.Module, export) -> dict[str, tuple[str, bool]]:
@@ -80,7 +99,8 @@ def _load(module: torch.nn.Module, export, shipped: Path, prefix: str = "") -> t
             continue
         if onnx_name not in inits:
             raise RecoveryError(f"{shipped}: initializer {onnx_name!r} is missing: the graph was not written by "
-                                f"this exporter for this configuration")
+                                f"this exporter for this configuration (or torch.onnx merged that weight into "
+                                f"another initializer of identical value, e.g. untrained LayerNorms)")
         arr = inits[onnx_name].T if transposed else inits[onnx_name]
         key = param[len(prefix):]
         if tuple(state[key].shape) != arr.shape:
@@ -132,6 +152,15 @@ def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RV
     path = Path(path)
     tc = tc or base_config(path.parent.parent)[1]
     inits = _initializers(path)
+
+    def init(name: str, shape) -> np.ndarray:
+        if name not in inits:
+            raise RecoveryError(f"{path}: initializer {name!r} is missing: the graph was not written by this "
+                                f"exporter for this configuration")
+        if inits[name].shape != tuple(shape):
+            raise RecoveryError(f"{path}: {name} has shape {inits[name].shape}, needs {tuple(shape)}")
+        return inits[name]
+    inits["mean"], inits["std"] = init("mean", (tc.feature_dim,)), init("std", (tc.feature_dim,))
     wrapper = _Decoder(RVQVAE(tc), inits["mean"], inits["std"])
 
     def export(m, p):
@@ -144,11 +173,12 @@ def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RV
     names = _name_map(wrapper, export)
     state = wrapper.state_dict()
     for onnx_name, (param, transposed) in names.items():
-        arr = inits[onnx_name].T if transposed else inits[onnx_name]
-        state[param] = torch.from_numpy(np.ascontiguousarray(arr))
+        shape = tuple(state[param].shape)
+        arr = init(onnx_name, shape[::-1] if transposed else shape)
+        state[param] = torch.from_numpy(np.ascontiguousarray(arr.T if transposed else arr))
     for book in range(tc.num_quantizers):  # the EMA state matches the shipped codes
         key = f"tok.rvq.books.{book}."
-        state[key + "codes"] = torch.from_numpy(inits[key + "codes"])
+        state[key + "codes"] = torch.from_numpy(init(key + "codes", state[key + "codes"].shape))
         state[key + "ema_sum"] = state[key + "codes"].clone()
         state[key + "ema_count"] = torch.ones(tc.codebook_size)
         state[key + "initialised"] = torch.tensor(True)
@@ -182,12 +212,13 @@ def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
                 {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
                  "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
     _load(wrapper, export, path)
-    # the shipped graph's base must be the frozen base we were given
+    check_parity(path, lambda *a: wrapper(*a), "cue", base.c)  # the graph as recovered, with its own base
+    # the shipped graph's base must be the frozen base we were given, up to fp16 rounding: a compact
+    # weight storage (anyact_export.compact) may store the two graphs differently (fp32/fp16/fp16+int8)
     for (k, a), b in zip(wrapper.base.state_dict().items(), base.state_dict().values()):
-        if not torch.allclose(a, b, atol=1e-6):
+        if not torch.allclose(a, b, rtol=2 ** -10, atol=1e-6):
             raise RecoveryError(f"{path}: its base weights ({k}) differ from the given base model")
     wrapper.base = base
-    check_parity(path, lambda *a: wrapper(*a), "cue", base.c)
     return adapter.eval()
 
 
@@ -233,7 +264,7 @@ def residual_transformer_from_onnx(path: Path, c: TransformerConfig | None = Non
     g = torch.Generator().manual_seed(7)
     b, n = 3, 9
     feeds = {"tokens": torch.randint(0, c.num_codes, (b, n, c.num_quantizers), generator=g),
-             "q": torch.tensor([1, 3, 5]), "text": torch.randn(b, c.text_dim, generator=g),
+             "q": torch.tensor([1, 3, 5]).clamp(max=c.num_quantizers - 1), "text": torch.randn(b, c.text_dim, generator=g),
              "drop": torch.tensor([1.0, 0.0, 0.0]), "lengths": torch.tensor([n, n - 2, n])}
     ref = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, {k: v.numpy() for k, v in feeds.items()})[0]
     with torch.no_grad():
