@@ -150,3 +150,12 @@ OOD_LABEL ?= shipped-2026-12
 OOD_ARGS ?=
 eval-ood: $(VENV)/.runtime ood-data
 	$(PY) -m anyact_training.eval_ood --out results/condition_ood.md --label "$(OOD_LABEL)" $(OOD_ARGS)
+
+# ---- compact weight storage (issue 12): run after any export (export, export-condition, export-vfe) ----
+# Each graph is stored as fp16 (else fp16 + an int8 correction), compute fp32, only where its parity
+# check passes (anyact_export/compact.py); its card records the outcome. Graphs already compact, or
+# recorded as failing, are skipped. One graph: python -m anyact_export.compact PATH.onnx
+# (The text encoder is left out: its weights are int8 already and the rest would save 0.4 MB.)
+.PHONY: compact-models
+compact-models: $(VENV)/.full
+	$(PY) -m anyact_export.compact models/vfe/*.onnx models/base/*.onnx models/condition/*.onnx

@@ -15,7 +15,7 @@ from anyact_runtime.generator import generate
 from anyact_runtime.metrics import jd_min
 from anyact_runtime.motion import Motion
 from anyact_runtime.projection import AugmentParams, project_cue
-from anyact_runtime.text import models_dir
+from anyact_runtime.resources import models_dir
 
 COND = models_dir() / "condition"
 

@@ -6,7 +6,7 @@ import pytest
 
 from anyact_runtime import AnyActError, generate, skeleton as sk
 from anyact_runtime.cli import main
-from anyact_runtime.text import models_dir
+from anyact_runtime.resources import models_dir
 
 pytestmark = pytest.mark.skipif(not (models_dir() / "base" / "base.json").exists(),
                                 reason="models/base not exported yet (make export)")

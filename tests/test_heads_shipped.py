@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from anyact_runtime.heads import THRESHOLD, KeypointHead, decode_heatmaps
-from anyact_runtime.text import models_dir
+from anyact_runtime.resources import models_dir
 
 VFE = models_dir() / "vfe"
 
@@ -57,7 +57,8 @@ def test_router_tells_people_from_animals(tmp_path):
     pytest.importorskip("pyrender")
     import cv2
 
-    from anyact_runtime.cli import DEMO_CLIP, examples_dir
+    from anyact_runtime.cli import DEMO_CLIP
+    from anyact_runtime.resources import examples_dir
     from anyact_runtime.synthetic import open_writer, procedural_figure
     from anyact_runtime.vfe import route
     from anyact_training.synth_keypoints import SynthRenderer

@@ -25,7 +25,8 @@ from .features import FPS, features_to_motion
 from .motion import Motion
 from .sampling import guide, masked_decode, residual_decode, softmax
 from .sessions import session
-from .text import TextEncoder, models_dir
+from .resources import models_dir
+from .text import TextEncoder
 
 MAX_SECONDS_DEFAULT = 10.0
 

@@ -27,8 +27,8 @@ import numpy as np
 
 from .errors import AnyActError
 from .keypoint_sets import KEYPOINT_SETS, to_cue
+from .resources import models_dir
 from .sessions import session
-from .text import models_dir
 
 HEAD_KINDS = ("human", "animal")
 CROP_MARGIN = 1.35

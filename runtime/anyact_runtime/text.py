@@ -39,7 +39,6 @@ Prompt rules (:class:`TextEncoder`)
 from __future__ import annotations
 
 import json
-import os
 import re
 import unicodedata
 import warnings
@@ -49,10 +48,11 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .errors import AnyActError
+from .resources import model_path
 from .sessions import session
 
 __all__ = [
-    "TEXT_DIM", "MAX_LENGTH", "DEFAULT_MODEL_DIR", "models_dir", "default_model_dir",
+    "TEXT_DIM", "MAX_LENGTH", "DEFAULT_MODEL_DIR", "default_model_dir",
     "TextError", "WordPieceTokenizer", "TextEncoder", "check_prompt",
 ]
 
@@ -64,17 +64,16 @@ VOCAB_NAME = "vocab.txt"
 CARD_NAME = "text_encoder.json"
 
 
-def models_dir() -> Path:
-    """``$ANYACT_MODELS`` if set, else ``<repo>/models`` (next to ``runtime/``)."""
-    env = os.environ.get("ANYACT_MODELS")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "models"
-
-
 def default_model_dir() -> Path:
-    return models_dir() / "text_encoder"
+    """The shipped text encoder: ``text_encoder/`` in :func:`~anyact_runtime.resources.models_dir`."""
+    return model_path("text_encoder")
 
 
-DEFAULT_MODEL_DIR = default_model_dir()
+def __getattr__(name: str):
+    # DEFAULT_MODEL_DIR is resolved when first read, not at import (the resolver may raise)
+    if name == "DEFAULT_MODEL_DIR":
+        return default_model_dir()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class TextError(AnyActError):
@@ -326,7 +325,7 @@ class TextEncoder:
     """The frozen MiniLM-L6 sentence encoder: prompts -> unit-norm float32 ``(B, 384)``.
 
     ``model_dir`` (default :func:`default_model_dir`, i.e. ``$ANYACT_MODELS/text_encoder`` or
-    ``<repo>/models/text_encoder``) holds ``text_encoder.onnx``, ``vocab.txt`` and the model card
+    the installed ``anyact_runtime.models/text_encoder``) holds ``text_encoder.onnx``, ``vocab.txt`` and the model card
     ``text_encoder.json`` (which gives ``max_length``).
     """
 

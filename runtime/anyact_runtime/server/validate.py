@@ -286,7 +286,7 @@ def model_max_seconds() -> float | None:
     """The base generator's longest motion (from its model card), None if unknown."""
     try:
         from ..features import FPS
-        from ..text import models_dir
+        from ..resources import models_dir
         card = json.loads((models_dir() / "base" / "base.json").read_text())
         cfg = card["config"]
         return int(cfg["max_tokens"]) * int(cfg["downsample"]) / float(FPS)

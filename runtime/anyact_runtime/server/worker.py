@@ -163,7 +163,7 @@ class _JobProgress:
 def _public_message(exc: BaseException, job_dir: Path) -> str:
     """The runtime's message without the server's directories (job files -> their names,
     the model directory -> ``models``)."""
-    from ..text import models_dir
+    from ..resources import models_dir
     msg = str(exc) or type(exc).__name__
     for p in (str(job_dir / "input") + os.sep, str(job_dir) + os.sep, str(job_dir)):
         msg = msg.replace(p, "")
