@@ -4,7 +4,11 @@ Base generator, one 10 s motion (50 tokens), 2 threads: text encoding, the guide
 (10 masked steps + 5 residual layers, conditional and unconditional rows batched), decoding,
 BVH writing; and the same sampling loop in torch eager. With the shipped cue adapter
 (models/condition), also the three-row cue-guided loop (u / t / tc batched in one run, 10 s cue)
-beside its torch eager twin. The eager models are built from the
+beside its torch eager twin, and (``cue_variants``) the cue loop's two row layouts and best-of-K
+sizes measured interleaved in one run: K = 1 and K = 4 candidates, each with the u/t rows on the
+base graph + tc on the cue graph ("split", the default) and with all 3K rows in one cue-graph run
+("batched"), printed as ratios (per-repeat ratios, median; the machine may be shared, so the
+ratios are the numbers to read, not the absolute times). The eager models are built from the
 shipped configuration with random weights (latency depends on the shapes, not the values, and
 the trained torch checkpoints are not shipped). Median of `--repeats` runs; peak RSS at the end.
 """
@@ -26,6 +30,13 @@ from anyact_training.generator import MaskTransformer, ResidualTransformer, Tran
 from anyact_training.reference import reference_tokens
 
 
+def _bench_cue(n: int) -> np.ndarray:
+    """A (4N, 30) cue input: random joints, every mask flag on (latency depends on the shapes only)."""
+    cue_feat = np.random.default_rng(1).standard_normal((4 * n, 30)).astype(np.float32)
+    cue_feat[:, 20:] = 1.0  # mask flags
+    return cue_feat
+
+
 def timed(fn, repeats: int):
     ts, out = [], None
     for _ in range(repeats):
@@ -35,16 +46,78 @@ def timed(fn, repeats: int):
     return float(np.median(ts)), out
 
 
+def cue_variants(gen: BaseGenerator, vec: np.ndarray, cue_feat: np.ndarray, opts: SampleOptions, repeats: int) -> dict:
+    """The cue-guided loop (masked steps + residual layers) at K = 1 and K = 4 candidates, split
+    and batched rows, interleaved (the order rotates every repeat); medians and ratios of
+    per-repeat times. Also checks that both layouts give the same tokens."""
+    from anyact_runtime.generator import candidate_rngs
+
+    def loop(k, split):
+        return gen.sample_tokens_cue_batch(vec, cue_feat, [g.random for g in candidate_rngs(0, k)], opts, split=split)
+
+    names = [(1, False), (1, True), (4, False), (4, True)]
+    same = {k: bool((loop(k, False) == loop(k, True)).all()) for k in (1, 4)}  # also the warm-up
+    ts: dict = {v: [] for v in names}
+    for r in range(repeats):
+        for v in names[r % len(names):] + names[:r % len(names)]:
+            t = time.perf_counter()
+            loop(*v)
+            ts[v].append(time.perf_counter() - t)
+    t = {v: np.asarray(x) for v, x in ts.items()}
+    med = lambda x: float(np.median(x))  # noqa: E731
+    tokens = gen.sample_tokens_cue_batch(vec, cue_feat, [g.random for g in candidate_rngs(0, 4)], opts)
+    from anyact_runtime.features import features_to_motion as f2m
+
+    def rank():  # the best-of-4 choice after the loop: one decoder run for 4, FK, JD-Min of each
+        from anyact_runtime.metrics import jd_min
+        cj = cue_feat[:, :20].reshape(-1, 10, 2)
+        cm = cue_feat[:, 20:] > 0.5
+        return [jd_min(f2m(f, FPS).joints(), cj, cm)[0] for f in gen.decode_batch(tokens)]
+
+    t_rank, _ = timed(rank, repeats)
+    return {"repeats": repeats, "same_tokens_split_vs_batched": same,
+            "k1_batched_s": med(t[1, False]), "k1_split_s": med(t[1, True]),
+            "k4_batched_s": med(t[4, False]), "k4_split_s": med(t[4, True]),
+            "split_over_batched_k1": med(t[1, True] / t[1, False]), "split_over_batched_k4": med(t[4, True] / t[4, False]),
+            "k4_over_k1_split": med(t[4, True] / t[1, True]), "k4_over_k1_batched": med(t[4, False] / t[1, False]),
+            "k4_ranking_s": t_rank,
+            "per_repeat_split_over_batched": {"k1": (t[1, True] / t[1, False]).round(4).tolist(),
+                                              "k4": (t[4, True] / t[4, False]).round(4).tolist()}}
+
+
+def print_cue_variants(v: dict, seconds: float) -> None:
+    print(f"  cue loop variants, {seconds:g} s cue, interleaved, {v['repeats']} repeats (ratios = median of per-repeat ratios):")
+    print(f"    K=1: batched 3 rows {v['k1_batched_s'] * 1000:8.1f} ms | split u,t base + tc cue {v['k1_split_s'] * 1000:8.1f} ms"
+          f" | split/batched = {v['split_over_batched_k1']:.3f}")
+    print(f"    K=4: batched 12 rows {v['k4_batched_s'] * 1000:7.1f} ms | split 8 base + 4 cue  {v['k4_split_s'] * 1000:8.1f} ms"
+          f" | split/batched = {v['split_over_batched_k4']:.3f}")
+    print(f"    K=4 / K=1: split {v['k4_over_k1_split']:.2f}x, batched {v['k4_over_k1_batched']:.2f}x; ranking the 4 "
+          f"(decode + JD-Min) {v['k4_ranking_s'] * 1000:.1f} ms; same tokens split vs batched: "
+          f"{v['same_tokens_split_vs_batched']}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--cue-variants-only", action="store_true",
+                    help="only the cue loop's K=1/K=4 x split/batched comparison (no torch twins)")
     args = ap.parse_args(argv)
     torch.set_num_threads(2)
     gen = BaseGenerator()
     n = gen.tokens_for_seconds(args.seconds)
     opts = SampleOptions()
+    if args.cue_variants_only:
+        if gen.cue is None:
+            raise SystemExit(f"no cue adapter in {gen.cue_dir} (run `make export-condition`)")
+        v = cue_variants(gen, gen.text_vector("a person walks forward and waves the right hand"), _bench_cue(n), opts,
+                         args.repeats)
+        print_cue_variants(v, args.seconds)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"motion_seconds": args.seconds, "tokens": n, "threads": 2,
+                                                   "cue_variants": v}, indent=1))
+        return 0
     gen.text_vector("warm up")
     t_text, vec = timed(lambda: gen.text_vector("a person walks forward and waves the right hand"), args.repeats)
     rng = np.random.default_rng(0)
@@ -69,8 +142,7 @@ def main(argv=None) -> int:
     cue_res = {}
     if gen.cue is not None:
         from anyact_training.adapters import Adapter
-        cue_feat = np.random.default_rng(1).standard_normal((4 * n, 30)).astype(np.float32)
-        cue_feat[:, 20:] = 1.0  # mask flags
+        cue_feat = _bench_cue(n)
         gen.sample_tokens_cue(vec, cue_feat, np.random.default_rng(0).random, opts)  # warm-up
         t_cue, _ = timed(lambda: gen.sample_tokens_cue(vec, cue_feat, np.random.default_rng(0).random, opts), args.repeats)
         adapter = Adapter(mask, "local2d").eval()
@@ -81,7 +153,9 @@ def main(argv=None) -> int:
 
         eager_cue()
         t_cue_eager, _ = timed(eager_cue, args.repeats)
-        cue_res = {"cue_loop_onnx_s": t_cue, "cue_loop_torch_eager_s": t_cue_eager, "cue_eager_over_onnx": t_cue_eager / t_cue}
+        cue_res = {"cue_loop_onnx_s": t_cue, "cue_loop_torch_eager_s": t_cue_eager, "cue_eager_over_onnx": t_cue_eager / t_cue,
+                   "cue_rows_split": gen.split_cue_rows and gen.split_rows_match(),
+                   "cue_variants": cue_variants(gen, vec, cue_feat, opts, args.repeats)}
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     res_ = {"motion_seconds": args.seconds, "tokens": n, "threads": 2,
             "text_encode_s": t_text, "sampling_loop_onnx_s": t_loop, "decode_s": t_dec, "bvh_write_s": t_bvh,
@@ -98,9 +172,11 @@ def main(argv=None) -> int:
     print(f"  base layer only (residual_layers=0): ONNX {t_loop_base * 1000:.1f} ms, eager "
           f"{t_eager_base * 1000:.1f} ms, ratio {t_eager_base / t_loop_base:.2f}x")
     if cue_res:
-        print(f"  cue-guided loop, 3 rows u/t/tc (ONNX) {t_cue * 1000:8.1f} ms   target <= 500 ms")
+        layout = "u,t on base + tc on cue graph" if cue_res["cue_rows_split"] else "3 rows u/t/tc batched"
+        print(f"  cue-guided loop, {layout} (ONNX) {t_cue * 1000:8.1f} ms   target <= 500 ms")
         print(f"  cue-guided loop (eager)               {t_cue_eager * 1000:8.1f} ms   ratio eager/ONNX = "
               f"{t_cue_eager / t_cue:.2f}x")
+        print_cue_variants(cue_res["cue_variants"], args.seconds)
     else:
         print(f"  cue-guided loop: no cue adapter in {gen.cue_dir} (run `make export-condition`)")
     print(f"  decoding               {t_dec * 1000:8.1f} ms")

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from .errors import AnyActError
-from .resources import examples_dir
 
 DEMO_ARCHIVE = "data/mocap/bandai-namco/bandai-namco-research-motiondataset-1.tar.xz"
 DEMO_TAKE = "dataset-1_walk_normal_001.bvh"
@@ -40,6 +39,13 @@ def cmd_metrics(args) -> dict:
 DEMO_PROMPT = "a person hops forward"
 DEMO_CLIP = "demo_kangaroo.mp4"
 DEMO_KEYPOINTS = "demo_kangaroo_keypoints.json"
+
+
+def examples_dir() -> Path:
+    """The shipped example inputs: $ANYACT_EXAMPLES, else the repository's examples/."""
+    import os
+    env = os.environ.get("ANYACT_EXAMPLES")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "examples"
 
 
 def cmd_demo(args) -> dict:
@@ -124,17 +130,20 @@ def cmd_generate(args) -> dict:
     motion = generate(text=text, seconds=args.seconds, seed=args.seed, cue=args.cue, video=args.video,
                       keypoints=args.keypoints, stride=args.stride, extract=args.extract, info=info,
                       progress=_progress(args), steps=args.steps, cond_scale=args.cond_scale,
-                      cue_scale=args.cue_scale, temperature=args.temperature,
+                      cue_scale=args.cue_scale, temperature=args.temperature, candidates=args.candidates,
                       jump_height=args.jump_height, arm_spread=args.arm_spread, path=path)
     motion.save_bvh(args.output)
     res = {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
            "text": text, "seed": args.seed, "cue": args.cue}
     if args.video:
         res["video"] = args.video
-        res["extraction"] = {k: v for k, v in info.items() if k != "cue"}
+        res["extraction"] = {k: v for k, v in info.items() if k not in ("cue", "candidates")}
         if args.save_cue:
             info["cue"].save(args.save_cue)
             res["cue"] = args.save_cue
+    if "candidates" in info:  # best-of-K: every candidate's JD-Min against the cue, the chosen index
+        res["candidates"] = info["candidates"]
+        res["jd_min"] = info["candidates"]["jd_min"][info["candidates"]["chosen"]]
     if args.preview:
         from .preview import render
         cue = info.get("cue") if args.video else args.cue
@@ -194,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
     g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue or --video)")
     g.add_argument("--temperature", type=float, default=1.0)
+    g.add_argument("--candidates", type=int, default=1,
+                   help="best-of-K (1..16, with --cue or --video): draw K candidates in the same model runs and keep "
+                        "the one closest to the cue (lowest JD-Min); candidate 0 is the plain --seed draw")
     g.add_argument("--jump-height", type=float, default=None, help="edit: scale the root's height above the ground (factor)")
     g.add_argument("--arm-spread", type=float, default=None, help="edit: rotate both shoulders outward (degrees)")
     g.add_argument("--path", default=None, help="edit: planar waypoints \"x,z;x,z;...\" (m) the root follows (post-hoc)")

@@ -11,6 +11,21 @@ Graphs (``models/base/``, written by ``make export``):
 
 Guidance: the conditional and unconditional rows (drop flag 0 / 1) are batched in one
 ``session.run``; logits = u + scale (t - u), scale 4 by default.
+
+With a cue (``models/condition/mask_transformer_cue.onnx``, the base + 2D-LA graph), three rows:
+u (no text, no cue), t (text) and tc (text + cue), logits = u + cond_scale (t - u) + cue_scale
+(tc - t). The cue graph's rows with ``cue_drop = 1`` still compute the adapter (its output is
+multiplied by 0), so by default (``BaseGenerator.split_cue_rows``) u and t run on the plain base
+graph and only tc on the cue graph: two runs per step, the same logits (checked once per
+process by :meth:`BaseGenerator.split_rows_match`, which falls back to the one three-row run if
+the two graphs disagree). ``make bench`` measures both.
+
+Best-of-K (``SampleOptions.candidates``, cue only): K candidates are decoded side by side in
+the same runs (3K cue rows per masked step, 2K residual rows per layer, K decoder rows), and the
+one with the lowest JD-Min against the cue (:func:`~anyact_runtime.metrics.jd_min`, 100 views,
+on the cue's valid joints) is returned. Candidate 0 draws from ``default_rng(seed)`` exactly
+like K = 1 does (so K = 1 is the plain draw and every K >= 2 contains it), candidate k >= 1 from
+``default_rng([seed, k])``.
 """
 from __future__ import annotations
 
@@ -23,12 +38,13 @@ import numpy as np
 from .errors import AnyActError
 from .features import FPS, features_to_motion
 from .motion import Motion
-from .sampling import guide, masked_decode, residual_decode, softmax
+from .sampling import guide, masked_decode, masked_decode_batch, residual_decode_batch, softmax
 from .sessions import session
-from .resources import models_dir
-from .text import TextEncoder
+from .text import TextEncoder, models_dir
 
 MAX_SECONDS_DEFAULT = 10.0
+MAX_CANDIDATES = 16
+SPLIT_CHECK_ATOL = 1e-4  # the base graph's u/t logits vs the cue graph's cue_drop = 1 rows
 
 
 @dataclass
@@ -40,8 +56,12 @@ class SampleOptions:
     residual_temperature: float = 1.0
     cue_scale: float = 2.0
     residual_layers: int | None = None  # None: the model card's default
+    candidates: int = 1  # best-of-K against the cue (needs a cue when > 1), 1..MAX_CANDIDATES
 
     def validate(self) -> None:
+        if isinstance(self.candidates, (bool, np.bool_)) or not (
+                isinstance(self.candidates, (int, np.integer)) and 1 <= self.candidates <= MAX_CANDIDATES):
+            raise AnyActError(f"candidates must be an integer in 1..{MAX_CANDIDATES}, got {self.candidates!r}")
         if not (isinstance(self.steps, (int, np.integer)) and 1 <= self.steps <= 100):
             raise AnyActError(f"steps must be an integer in 1..100, got {self.steps!r}")
         for name in ("cond_scale", "cue_scale", "keep_ratio", "temperature", "residual_temperature"):
@@ -57,8 +77,20 @@ class SampleOptions:
             raise AnyActError(f"residual_layers must be an integer in 0..5, got {self.residual_layers!r}")
 
 
+def candidate_rngs(seed: int, k: int) -> list[np.random.Generator]:
+    """The K candidates' generators: candidate 0 is ``default_rng(seed)`` (the K = 1 draw),
+    candidate i >= 1 ``default_rng([seed, i])``."""
+    return [np.random.default_rng(int(seed) if i == 0 else [int(seed), i]) for i in range(k)]
+
+
 class BaseGenerator:
-    """Sessions are created once per process (see sessions.py); instances are cheap."""
+    """Sessions are created once per process (see sessions.py); instances are cheap.
+
+    ``split_cue_rows``: run the u and t guidance rows on the plain base graph and only tc on the
+    cue graph (two runs per step) instead of all three on the cue graph (see the module
+    docstring); the logits are the same either way."""
+
+    split_cue_rows: bool = True
 
     def __init__(self, model_dir: str | Path | None = None, text_model_dir: str | Path | None = None,
                  cue_model_dir: str | Path | None = None):
@@ -83,6 +115,7 @@ class BaseGenerator:
         self.length = session(self.dir / "length_estimator.onnx")
         self.text_dir = text_model_dir
         self._text: TextEncoder | None = None
+        self._split_ok: bool | None = None
 
     @property
     def max_seconds(self) -> float:
@@ -126,47 +159,121 @@ class BaseGenerator:
             "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),
             "drop": np.asarray(drops, np.float32), "lengths": np.full(r, n, np.int64)})[0]
 
-    def cue_logits(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray) -> np.ndarray:
-        """The three guidance rows u (no text, no cue), t (text), tc (text + cue): (3, N, C)."""
+    def _need_cue(self) -> None:
         if self.cue is None:
             raise AnyActError(f"no cue adapter in {self.cue_dir}: generating from a cue needs "
                               f"mask_transformer_cue.onnx (run `make export-condition`)")
-        n = ids.shape[0]
+
+    def _cue_run(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray, drop, cue_drop) -> np.ndarray:
+        """One cue-graph run over rows `ids` (R, N) with per-row drop / cue_drop flags."""
+        r, n = ids.shape
         return self.cue.run(None, {
-            "tokens": np.broadcast_to(ids, (3, n)).astype(np.int64),
-            "text": np.broadcast_to(text_vec, (3, text_vec.shape[0])).astype(np.float32),
-            "drop": np.array([1.0, 0.0, 0.0], np.float32), "lengths": np.full(3, n, np.int64),
-            "cue": np.broadcast_to(cue_feat, (3,) + cue_feat.shape).astype(np.float32),
-            "cue_drop": np.array([1.0, 1.0, 0.0], np.float32)})[0]
+            "tokens": ids.astype(np.int64), "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),
+            "drop": np.asarray(drop, np.float32), "lengths": np.full(r, n, np.int64),
+            "cue": np.broadcast_to(cue_feat, (r,) + cue_feat.shape).astype(np.float32),
+            "cue_drop": np.asarray(cue_drop, np.float32)})[0]
+
+    def _base_run(self, ids: np.ndarray, text_vec: np.ndarray, drop) -> np.ndarray:
+        r, n = ids.shape
+        return self.mask.run(None, {
+            "tokens": ids.astype(np.int64), "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),
+            "drop": np.asarray(drop, np.float32), "lengths": np.full(r, n, np.int64)})[0]
+
+    def split_rows_match(self) -> bool:
+        """Whether the plain base graph gives the cue graph's u and t rows (cue_drop = 1) within
+        SPLIT_CHECK_ATOL, on a fixed probe (checked once per generator): the u/t split is only
+        used when it does (a cue graph exported on another base would not)."""
+        if self._split_ok is None:
+            self._need_cue()
+            rng = np.random.default_rng(0)
+            n = 4
+            ids = rng.integers(0, self.num_codes, (2, n))
+            ids[:, 1] = self.mask_id
+            dims = {i.name: i.shape[-1] for i in self.cue.get_inputs()}
+            text = rng.standard_normal(int(dims["text"])).astype(np.float32)
+            cue_feat = rng.standard_normal((n * self.downsample, int(dims["cue"]))).astype(np.float32)
+            drop = [1.0, 0.0]
+            a = self._base_run(ids, text, drop)
+            b = self._cue_run(ids, text, cue_feat, drop, [1.0, 1.0])
+            self._split_ok = bool(np.abs(a - b).max() <= SPLIT_CHECK_ATOL)
+        return self._split_ok
+
+    def cue_rows(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray,
+                 split: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The guidance rows u (no text, no cue), t (text), tc (text + cue) of K sequences
+        `ids` (K, N): three (K, N, C) arrays. `split` (default: ``split_cue_rows`` if the graphs
+        agree, see :meth:`split_rows_match`): u and t on the base graph (2K rows, one run) and tc on
+        the cue graph (K rows, one run); otherwise all 3K rows in one cue-graph run."""
+        self._need_cue()
+        ids = np.asarray(ids)
+        kc, n = ids.shape
+        if split is None:
+            split = self.split_cue_rows and self.split_rows_match()
+        if split:
+            ut = self._base_run(np.repeat(ids, 2, axis=0), text_vec, np.tile(np.float32([1.0, 0.0]), kc))
+            tc = self._cue_run(ids, text_vec, cue_feat, np.zeros(kc, np.float32), np.zeros(kc, np.float32))
+            ut = ut.reshape(kc, 2, n, -1)
+            return ut[:, 0], ut[:, 1], tc
+        rows = self._cue_run(np.repeat(ids, 3, axis=0), text_vec, cue_feat,
+                             np.tile(np.float32([1.0, 0.0, 0.0]), kc), np.tile(np.float32([1.0, 1.0, 0.0]), kc))
+        rows = rows.reshape(kc, 3, n, -1)
+        return rows[:, 0], rows[:, 1], rows[:, 2]
+
+    def cue_logits(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray) -> np.ndarray:
+        """The three guidance rows u, t, tc of one sequence (N,): (3, N, C), all on the cue graph."""
+        return np.stack([r[0] for r in self.cue_rows(np.asarray(ids)[None], text_vec, cue_feat, split=False)])
 
     def decode(self, tokens: np.ndarray) -> np.ndarray:
         return self.decoder.run(None, {"tokens": tokens[None].astype(np.int64)})[0][0]
+
+    def decode_batch(self, tokens: np.ndarray) -> np.ndarray:
+        """(K, N, Q) tokens -> (K, 4N, 257) features, one decoder run."""
+        return self.decoder.run(None, {"tokens": np.asarray(tokens).astype(np.int64)})[0]
 
     def sample_tokens(self, text_vec: np.ndarray, n_tokens: int, uniform, opts: SampleOptions) -> np.ndarray:
         drops = np.array([0.0, 1.0], np.float32)  # [text, nothing]
         base = masked_decode(lambda ids: guide(self.mask_logits(ids, text_vec, drops), opts.cond_scale),
                              n_tokens, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
-        return self._residual(base, text_vec, uniform, opts)
+        return self._residual(base[None], text_vec, [uniform], opts)[0]
 
-    def _residual(self, base: np.ndarray, text_vec: np.ndarray, uniform, opts: SampleOptions) -> np.ndarray:
-        drops = np.array([0.0, 1.0], np.float32)
+    def _residual(self, base: np.ndarray, text_vec: np.ndarray, uniforms, opts: SampleOptions) -> np.ndarray:
+        """Residual layers of K candidates, base (K, N) -> (K, N, Q): 2K rows (t, u per candidate) a layer."""
+        kc = base.shape[0]
+        drops = np.tile(np.float32([0.0, 1.0]), kc)
         layers = self.default_residual_layers if opts.residual_layers is None else opts.residual_layers
-        return residual_decode(lambda t, q: guide(self.residual_logits(t, q, text_vec, drops), opts.cond_scale),
-                               base, self.num_quantizers, self.num_codes, uniform, opts.keep_ratio,
-                               opts.residual_temperature, min(layers, self.num_quantizers - 1))
 
-    def sample_tokens_cue(self, text_vec: np.ndarray, cue_feat: np.ndarray, uniform, opts: SampleOptions) -> np.ndarray:
+        def logits(tokens, q):  # tokens (K, N, Q)
+            r, (n, nq) = 2 * kc, tokens.shape[1:]
+            rows = self.residual.run(None, {
+                "tokens": np.repeat(tokens, 2, axis=0).astype(np.int64), "q": np.full(r, q, np.int64),
+                "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),
+                "drop": drops, "lengths": np.full(r, n, np.int64)})[0]
+            rows = rows.reshape(kc, 2, n, -1)
+            return guide((rows[:, 0], rows[:, 1]), opts.cond_scale)
+
+        return residual_decode_batch(logits, base, self.num_quantizers, self.num_codes, uniforms, opts.keep_ratio,
+                                     opts.residual_temperature, min(layers, self.num_quantizers - 1))
+
+    def sample_tokens_cue(self, text_vec: np.ndarray, cue_feat: np.ndarray, uniform, opts: SampleOptions,
+                          split: bool | None = None) -> np.ndarray:
         """Two-scale guidance on the base layer: u + cond_scale (t - u) + cue_scale (tc - t);
-        the residual layers are guided by the text only. cue_feat: (4N, 30)."""
+        the residual layers are guided by the text only. cue_feat: (4N, 30) -> tokens (N, Q)."""
+        return self.sample_tokens_cue_batch(text_vec, cue_feat, [uniform], opts, split)[0]
+
+    def sample_tokens_cue_batch(self, text_vec: np.ndarray, cue_feat: np.ndarray, uniforms, opts: SampleOptions,
+                                split: bool | None = None) -> np.ndarray:
+        """:meth:`sample_tokens_cue` for K candidates side by side, candidate k drawing from
+        `uniforms[k]`: tokens (K, N, Q), row k equal to the single run with stream k."""
         n = cue_feat.shape[0] // self.downsample
         s1, s2 = np.float32(opts.cond_scale), np.float32(opts.cue_scale)
 
-        def logits(ids):
-            u, t, tc = self.cue_logits(ids, text_vec, cue_feat)
+        def logits(ids):  # (K, N)
+            u, t, tc = self.cue_rows(ids, text_vec, cue_feat, split)
             return u + s1 * (t - u) + s2 * (tc - t)
 
-        base = masked_decode(logits, n, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
-        return self._residual(base, text_vec, uniform, opts)
+        base = masked_decode_batch(logits, n, self.mask_id, self.num_codes, uniforms, opts.steps, opts.keep_ratio,
+                                   opts.temperature)
+        return self._residual(base, text_vec, uniforms, opts)
 
     def cue_features(self, cue) -> np.ndarray:
         """A Cue -> the model's (4N, 30) input: normalised at 20 fps, cropped to whole tokens."""
@@ -183,22 +290,59 @@ class BaseGenerator:
         return feat[: n * self.downsample]
 
     def generate(self, text: str | bytes | None, seconds: float | None = None, seed: int = 0,
-                 opts: SampleOptions | None = None, cue=None) -> Motion:
-        """Text (and optionally a Cue) -> Motion. With a cue, its length sets the motion's."""
+                 opts: SampleOptions | None = None, cue=None, info: dict | None = None) -> Motion:
+        """Text (and optionally a Cue) -> Motion. With a cue, its length sets the motion's.
+        With ``opts.candidates = K > 1`` (a cue is required) the K candidates' JD-Mins and the
+        chosen one go to ``info["candidates"]`` (see :meth:`best_of`)."""
         opts = opts or SampleOptions()
         opts.validate()
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise AnyActError(f"seed must be a non-negative integer, got {seed!r}")
-        rng = np.random.default_rng(int(seed))
+        if opts.candidates > 1 and cue is None:
+            raise AnyActError(f"candidates={opts.candidates} needs a cue (a video or a cue file): the candidates "
+                              f"are ranked by JD-Min against it; without one use candidates=1")
         text_vec = self.text_vector(text)
         if cue is not None:
             if seconds is not None:
                 raise AnyActError("give either a cue or seconds: with a cue, the cue's length sets the motion's")
-            tokens = self.sample_tokens_cue(text_vec, self.cue_features(cue), lambda shape: rng.random(shape), opts)
+            feat = self.cue_features(cue)
+            if opts.candidates > 1:
+                return self.best_of(text_vec, feat, cue, seed, opts, info)
+            rng = np.random.default_rng(int(seed))
+            tokens = self.sample_tokens_cue(text_vec, feat, lambda shape: rng.random(shape), opts)
         else:
+            rng = np.random.default_rng(int(seed))
             n = self.tokens_for_seconds(seconds) if seconds is not None else self.estimate_tokens(text_vec, rng)
             tokens = self.sample_tokens(text_vec, n, lambda shape: rng.random(shape), opts)
         return features_to_motion(self.decode(tokens), FPS)
+
+    def best_of(self, text_vec: np.ndarray, cue_feat: np.ndarray, cue, seed: int, opts: SampleOptions,
+                info: dict | None = None) -> Motion:
+        """Best-of-K: K = ``opts.candidates`` candidates (seeds from :func:`candidate_rngs`) decoded
+        in the same runs, decoded to motions in one decoder run, ranked by JD-Min against the cue
+        (cropped to the motion's frames, its valid joints); the lowest wins (ties: the lowest
+        index). ``info["candidates"]`` (when `info` is a dict): ``count``, ``chosen`` (index),
+        ``jd_min`` (each candidate's, in order) and ``seeds`` (what each candidate's
+        ``default_rng`` was seeded with)."""
+        from .cue import normalized
+        from .metrics import jd_min
+
+        k = int(opts.candidates)
+        rngs = candidate_rngs(seed, k)
+        tokens = self.sample_tokens_cue_batch(text_vec, cue_feat, [g.random for g in rngs], opts)
+        feats = self.decode_batch(tokens)
+        motions = [features_to_motion(f, FPS) for f in feats]
+        cj, cm = normalized(cue)
+        f = motions[0].num_frames
+        try:
+            scores = [jd_min(m.joints(), cj[:f], cm[:f])[0] for m in motions]
+        except ValueError as e:
+            raise AnyActError(f"cannot rank the {k} candidates by JD-Min against the cue: {e}") from None
+        best = int(np.argmin(scores))
+        if info is not None:
+            info["candidates"] = {"count": k, "chosen": best, "jd_min": [float(x) for x in scores],
+                                  "seeds": [int(seed)] + [[int(seed), i] for i in range(1, k)]}
+        return motions[best]
 
 
 _default: BaseGenerator | None = None
@@ -219,6 +363,11 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
     the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.Cue` or a path to a cue
     ``.npz`` — its length sets the motion's. Same seed -> same motion (byte-identical BVH).
+
+    ``candidates`` (an option, default 1; needs a cue when > 1): best-of-K — K candidates are
+    drawn in the same model runs and the one closest to the cue (lowest JD-Min) is returned;
+    ``info["candidates"]`` then holds each candidate's JD-Min and the chosen index (edits are
+    applied after the choice). Candidate 0 is the K = 1 draw of the same seed.
 
     ``video`` (a clip path) runs the video feature extractor first (:func:`~anyact_runtime.vfe.
     extract_cue`: ``keypoints`` — a keypoint JSON path or dict — are tracked, otherwise the
@@ -247,7 +396,7 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
         opts = SampleOptions(**sample_options)
     except TypeError as e:
         raise AnyActError(f"unknown generate() option: {e}") from None
-    motion = default_generator().generate(text, seconds, seed, opts, cue=cue)
+    motion = default_generator().generate(text, seconds, seed, opts, cue=cue, info=info)
     if path is not None:
         motion = edits.follow_path(motion, path)
     if jump_height is not None:

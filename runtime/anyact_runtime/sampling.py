@@ -10,11 +10,15 @@ one, is (re)masked — the positions with the lowest confidence so far; the guid
 top-k filtered (the top 10% of the codes are kept), divided by the temperature, perturbed by
 Gumbel noise and arg-maxed; masked positions take the sampled code and, as confidence, its
 softmax probability under the guided logits (unmasked positions keep confidence 1e5).
+
+Best-of-K: the ``*_batch`` loops decode K candidates side by side (one logits call per step
+for all of them), each candidate with its own uniform stream; row k is exactly the
+single-sequence loop run with stream k.
 """
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -55,48 +59,82 @@ def softmax(x: np.ndarray) -> np.ndarray:
     return e / e.sum(-1, keepdims=True)
 
 
-def masked_decode(logits_fn: Callable[[np.ndarray], np.ndarray], n_tokens: int, mask_id: int, num_codes: int,
-                  uniform: UniformFn, steps: int = 10, keep_ratio: float = 0.1, temperature: float = 1.0) -> np.ndarray:
-    """Base-layer tokens (N,) by iterative masked decoding. `logits_fn(ids (N,)) -> (N, C)`
-    returns the already guided logits for one sequence."""
+def _stacked_uniform(uniforms: Sequence[UniformFn], shape: tuple[int, ...]) -> np.ndarray:
+    """One draw of `shape` from each candidate's stream, in candidate order: (K,) + shape."""
+    return np.stack([np.asarray(u(shape)) for u in uniforms])
+
+
+def masked_decode_batch(logits_fn: Callable[[np.ndarray], np.ndarray], n_tokens: int, mask_id: int, num_codes: int,
+                        uniforms: Sequence[UniformFn], steps: int = 10, keep_ratio: float = 0.1,
+                        temperature: float = 1.0) -> np.ndarray:
+    """Base-layer tokens (K, N) of K independent candidates decoded side by side: one
+    `logits_fn(ids (K, N)) -> (K, N, C)` call per step (already guided logits) serves all of
+    them. Candidate k draws its noise from `uniforms[k]` only, in the single-sequence order, so
+    each row equals :func:`masked_decode` run alone with that stream (every operation below is
+    per row)."""
     if temperature <= 0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
-    ids = np.full(n_tokens, mask_id, dtype=np.int64)
-    scores = np.zeros(n_tokens, dtype=np.float32)
+    kc = len(uniforms)
+    if kc < 1:
+        raise ValueError("at least one candidate (one uniform stream) is needed")
+    ids = np.full((kc, n_tokens), mask_id, dtype=np.int64)
+    scores = np.zeros((kc, n_tokens), dtype=np.float32)
     k = topk_keep(num_codes, keep_ratio)
     for n_mask in num_masked_schedule(n_tokens, steps):
-        ranks = np.argsort(np.argsort(scores, kind="stable"), kind="stable")
+        ranks = np.argsort(np.argsort(scores, axis=-1, kind="stable"), axis=-1, kind="stable")
         is_mask = ranks < n_mask
         ids = np.where(is_mask, mask_id, ids)
         logits = logits_fn(ids)
-        pred = filtered_sample(logits, k, temperature, gumbel(uniform((n_tokens, num_codes))))
+        pred = filtered_sample(logits, k, temperature, gumbel(_stacked_uniform(uniforms, (n_tokens, num_codes))))
         probs = softmax(logits)
         ids = np.where(is_mask, pred, ids)
-        conf = np.take_along_axis(probs, pred[:, None], axis=-1)[:, 0].astype(np.float32)
+        conf = np.take_along_axis(probs, pred[..., None], axis=-1)[..., 0].astype(np.float32)
         scores = np.where(is_mask, conf, np.float32(LOCKED))
     return ids
+
+
+def masked_decode(logits_fn: Callable[[np.ndarray], np.ndarray], n_tokens: int, mask_id: int, num_codes: int,
+                  uniform: UniformFn, steps: int = 10, keep_ratio: float = 0.1, temperature: float = 1.0) -> np.ndarray:
+    """Base-layer tokens (N,) by iterative masked decoding. `logits_fn(ids (N,)) -> (N, C)`
+    returns the already guided logits for one sequence (:func:`masked_decode_batch` with K = 1)."""
+    return masked_decode_batch(lambda ids: logits_fn(ids[0])[None], n_tokens, mask_id, num_codes, [uniform],
+                               steps, keep_ratio, temperature)[0]
+
+
+def residual_decode_batch(logits_fn: Callable[[np.ndarray, int], np.ndarray], base: np.ndarray, num_quantizers: int,
+                          num_codes: int, uniforms: Sequence[UniformFn], keep_ratio: float = 0.1,
+                          temperature: float = 1.0, layers: int | None = None) -> np.ndarray:
+    """All layers (K, N, Q) of K candidates from their base layers `base` (K, N): layers
+    q = 1..`layers` (default Q-1) sampled from `logits_fn(tokens (K, N, Q), q) -> (K, N, C)`, one
+    call per layer for all candidates, candidate k drawing from `uniforms[k]`; layers above are
+    -1 ("not used": the decoder, trained with quantiser dropout, decodes from the layers present)."""
+    base = np.asarray(base)
+    if base.ndim != 2 or base.shape[0] != len(uniforms):
+        raise ValueError(f"base must be (K, N) with K = {len(uniforms)} uniform streams, got shape {base.shape}")
+    kc, n = base.shape
+    layers = num_quantizers - 1 if layers is None else layers
+    if not 0 <= layers <= num_quantizers - 1:
+        raise ValueError(f"residual layers must be in 0..{num_quantizers - 1}, got {layers}")
+    tokens = np.full((kc, n, num_quantizers), -1, dtype=np.int64)
+    tokens[:, :, 0] = base
+    k = topk_keep(num_codes, keep_ratio)
+    for q in range(1, layers + 1):
+        logits = logits_fn(tokens, q)
+        tokens[:, :, q] = filtered_sample(logits, k, temperature, gumbel(_stacked_uniform(uniforms, (n, num_codes))))
+    return tokens
 
 
 def residual_decode(logits_fn: Callable[[np.ndarray, int], np.ndarray], base: np.ndarray, num_quantizers: int,
                     num_codes: int, uniform: UniformFn, keep_ratio: float = 0.1, temperature: float = 1.0,
                     layers: int | None = None) -> np.ndarray:
-    """All layers (N, Q): layers q = 1..`layers` (default Q-1) sampled from
-    `logits_fn(tokens (N, Q), q) -> (N, C)`; layers above are -1 ("not used": the decoder, trained
-    with quantiser dropout, decodes from the layers present)."""
-    n = base.shape[0]
-    layers = num_quantizers - 1 if layers is None else layers
-    if not 0 <= layers <= num_quantizers - 1:
-        raise ValueError(f"residual layers must be in 0..{num_quantizers - 1}, got {layers}")
-    tokens = np.full((n, num_quantizers), -1, dtype=np.int64)
-    tokens[:, 0] = base
-    k = topk_keep(num_codes, keep_ratio)
-    for q in range(1, layers + 1):
-        logits = logits_fn(tokens, q)
-        tokens[:, q] = filtered_sample(logits, k, temperature, gumbel(uniform((n, num_codes))))
-    return tokens
+    """All layers (N, Q) of one sequence: :func:`residual_decode_batch` with K = 1, `logits_fn(tokens (N, Q), q)
+    -> (N, C)`."""
+    return residual_decode_batch(lambda t, q: logits_fn(t[0], q)[None], np.asarray(base)[None], num_quantizers,
+                                 num_codes, [uniform], keep_ratio, temperature, layers)[0]
 
 
 def guide(rows: np.ndarray, scale: float) -> np.ndarray:
-    """rows[0] conditional, rows[1] unconditional: u + scale (t - u)."""
+    """rows[0] conditional, rows[1] unconditional: u + scale (t - u). Rows may carry more
+    leading axes (rows[0] = (K, N, C) for K candidates)."""
     t, u = rows[0], rows[1]
     return u + np.float32(scale) * (t - u)
