@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import AnyActError
+from .resources import examples_dir
 
 DEMO_ARCHIVE = "data/mocap/bandai-namco/bandai-namco-research-motiondataset-1.tar.xz"
 DEMO_TAKE = "dataset-1_walk_normal_001.bvh"
@@ -39,13 +40,6 @@ def cmd_metrics(args) -> dict:
 DEMO_PROMPT = "a person hops forward"
 DEMO_CLIP = "demo_kangaroo.mp4"
 DEMO_KEYPOINTS = "demo_kangaroo_keypoints.json"
-
-
-def examples_dir() -> Path:
-    """The shipped example inputs: $ANYACT_EXAMPLES, else the repository's examples/."""
-    import os
-    env = os.environ.get("ANYACT_EXAMPLES")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "examples"
 
 
 def cmd_demo(args) -> dict:

@@ -40,7 +40,8 @@ from .features import FPS, features_to_motion
 from .motion import Motion
 from .sampling import guide, masked_decode, masked_decode_batch, residual_decode_batch, softmax
 from .sessions import session
-from .text import TextEncoder, models_dir
+from .resources import models_dir
+from .text import TextEncoder
 
 MAX_SECONDS_DEFAULT = 10.0
 MAX_CANDIDATES = 16
