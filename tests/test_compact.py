@@ -94,11 +94,10 @@ def test_residual_storage_is_closer_to_fp32(tiny_base, tmp_path):
     assert r16["bytes_after"] < r24["bytes_after"] < 0.85 * r24["bytes_before"]
     m = onnx.load(str(tmp_path / "r24.onnx"))
     assert sum(t.data_type == TensorProto.INT8 for t in m.graph.initializer) == r24["converted"]
-    # a reader of weights by name finds no converted weight under its own name (it would get
-    # only the fp16 part): it fails loudly and should use fp32_initializers
-    names = {t.name for t in m.graph.initializer}
+    # every converted weight is there under its own name (its fp16 part)
+    by_name = {t.name: t for t in m.graph.initializer}
     big = [t.name for t in onnx.load(str(src)).graph.initializer if np.prod(t.dims) >= C.MIN_ELEMENTS]
-    assert big and not names & set(big)
+    assert big and all(by_name[n].data_type == TensorProto.FLOAT16 for n in big)
     rng = np.random.default_rng(2)
     feeds = {"tokens": rng.integers(0, 24, (2, 6, 3)), "q": np.array([1, 2]), "text": rng.normal(size=(2, 384)).astype(np.float32),
              "drop": np.zeros(2, np.float32), "lengths": np.full(2, 6, np.int64)}

@@ -13,11 +13,10 @@ Tensors fp16 cannot hold (|x| > 65504, or a relative error above ``max_rel_error
 tensor's largest magnitude, e.g. values under fp16's range) stay fp32, as do small tensors
 (biases, norms: nothing to gain). The graph's metadata property ``weights_storage`` says how.
 
-With ``fp16`` the fp16 tensor keeps the initializer's name (its consumers read the Cast's
-output), so a reader of weights by name (``anyact_training.recover``) gets exactly the values the
-graph computes with; with ``fp16+int8`` the stored parts are renamed, so such a reader fails
-loudly rather than take the fp16 part for the weight. :func:`fp32_initializers` gives the
-effective weights under their own names for every storage.
+The fp16 tensor keeps the initializer's name (its consumers read the Cast's output), so a
+reader of weights by name finds every weight; :func:`fp32_initializers` (and
+``anyact_training.recover``, which reads the same storage nodes) gives the values the graph
+computes with, the int8 correction included.
 
 ``residual=True`` (storage ``fp16+int8``, 3 bytes a weight instead of 2) also stores the fp16
 rounding error, quantised to int8 with one fp32 scale per slice along the first axis, and the
@@ -70,7 +69,6 @@ STORAGE_KEY = "weights_storage"
 FP32, FP16, FP16_INT8 = "fp32", "fp16", "fp16+int8"
 STORAGES = (FP16, FP16_INT8)  # what compact tries, in this order
 NODE_PREFIX = "fp16_storage_"
-NAME_KEY = "fp16_storage_name:"  # metadata: renamed stored tensor -> the initializer's own name
 
 # the parity bars (see the module docstring); the numbers measured are written to the cards
 # decoder: de-normalised features; FK joints relative to the hips; the hips' trajectory (which
@@ -153,12 +151,10 @@ def store_fp16(src: str | Path, dst: str | Path, *, residual: bool = False, min_
             if why != "small":
                 kept.append({"name": t.name, "elements": int(a.size), "why": why})
             continue
-        # fp16: the fp16 tensor keeps the initializer's name, so a reader of weights by name (e.g.
-        # anyact_training.recover) gets exactly the values the graph uses; fp16+int8: it is renamed,
-        # so such a reader fails loudly instead of silently taking the fp16 part for the weight.
-        # Either way the consumers read the fp32 value under a new name.
+        # the fp16 tensor keeps the initializer's name (a reader of weights by name finds every
+        # weight); the consumers read the fp32 value under a new name
         i = len(renamed)
-        x = t.name if not residual else fresh(t.name + "__fp16")
+        x = t.name
         new_inits.append(numpy_helper.from_array(h, x))
         out = renamed[t.name] = fresh(t.name + "__fp32")
         if not residual:
@@ -186,9 +182,6 @@ def store_fp16(src: str | Path, dst: str | Path, *, residual: bool = False, min_
         g.node.extend(nodes + old)  # the new nodes read initializers only: topological order holds
         props = {p.key: p.value for p in model.metadata_props}
         props[STORAGE_KEY] = FP16_INT8 if residual else FP16
-        if residual:
-            props.update({NAME_KEY + n.input[0]: orig for n, orig in zip(
-                [n for n in nodes if n.name.startswith(f"{NODE_PREFIX}cast_")], renamed)})
         del model.metadata_props[:]
         for k, v in props.items():
             model.metadata_props.append(onnx.StringStringEntryProto(key=k, value=v))
@@ -238,12 +231,10 @@ def fp32_initializers(path: str | Path) -> dict[str, np.ndarray]:
             raise CompactError(f"{path}: unexpected storage node {n.name} ({n.op_type})")
         source[n.output[0]] = source.get(n.input[0], n.input[0])
     consumed = {x for n in model.graph.node if n.name.startswith(NODE_PREFIX) for x in n.input}
-    original = {p.key[len(NAME_KEY):]: p.value for p in model.metadata_props if p.key.startswith(NAME_KEY)}
-    final = {source[name]: value for name, value in made.items() if name not in consumed}  # stored name -> value
-    stored = consumed & vals.keys()  # fp16 parts, int8 corrections, their scales
+    final = {source[name]: value for name, value in made.items() if name not in consumed}  # weight name -> value
+    stored = consumed & vals.keys()  # the fp16 parts (under the weights' names), int8 corrections, scales
     out = {k: v for k, v in vals.items() if k not in stored}
-    for name, value in final.items():
-        out[original.get(name, name)] = value
+    out.update(final)
     return out
 
 
