@@ -80,17 +80,39 @@ bench: $(VENV)/.full
 	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_export.bench_e2e --seconds 10 --json results/bench_e2e.json
 	$(PY) -m anyact_runtime.server.bench --jobs 10 --json results/bench_server.json
 
-# ---- motion condition learning (issue 4) ------------------------------------------------
-.PHONY: condition-data train-adapter1 train-adapter2 train-ablations export-condition eval
+# ---- motion condition learning (issues 4 and 10) ---------------------------------------------
+# The base generator is frozen and shipped (models/base); its torch modules are recovered exactly
+# from the graphs (anyact_training/recover.py), so these targets need no runs/ from earlier sessions.
+# encoder: a tokenizer encoder trained against the shipped decoder + codebooks, so that new motion
+# (CMU, procedural families, augmented copies) gets the frozen base's tokens.
+# adapter-data: base tokens + conditions for every source, 2 augmented copies per train take.
+.PHONY: encoder tune-decoder adapter-data condition-data train-adapter1 train-adapter2 train-ablations export-condition eval eval-neutral
 
+ADAPTER1_STEPS ?= 600
+ADAPTER2_STEPS ?= 600
+ADAPTER_THREADS ?= 1
+encoder: $(VENV)/.full data
+	$(PY) -m anyact_training.train_tokenizer --frozen-decoder models/base/decoder.onnx --out runs/encoder --steps 3000 --batch 64 --lr 4e-4 --eval-takes 60 --threads 1
+
+# tune-decoder: encoder + decoder fine-tuned on the data + the procedural families, codebooks fixed
+# (the base's tokens keep their meaning; the decoder learns poses the data never had), then
+# `python -m anyact_export.decoder` re-exports models/base/decoder.onnx.
+tune-decoder: $(VENV)/.full data
+	$(PY) -m anyact_training.train_tokenizer --frozen-decoder models/base/decoder.onnx --tune-decoder --init-encoder runs/encoder/best.pt --synthetic 40 --out runs/tokenizer_ft --steps 2000 --batch 64 --lr 2e-4 --eval-takes 60 --threads 1
+	$(PY) -m anyact_export.decoder --tokenizer runs/tokenizer_ft/best.pt --out models/base
+
+adapter-data: $(VENV)/.full data
+	$(PY) -m anyact_training.adapter_data --data $(DATA)/processed --encoder runs/tokenizer_ft/best.pt --out $(DATA)/adapter
+
+# the session-2 layout (Bandai only, separate token and condition caches), kept for its tests
 condition-data: $(VENV)/.full data
 	$(PY) -m anyact_training.condition_data --data $(DATA)/processed --out $(DATA)/condition
 
 train-adapter1: $(VENV)/.full
-	$(PY) -m anyact_training.train_adapters --stage 1
+	$(PY) -m anyact_training.train_adapters --stage 1 --steps $(ADAPTER1_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
 
 train-adapter2: $(VENV)/.full
-	$(PY) -m anyact_training.train_adapters --stage 2
+	$(PY) -m anyact_training.train_adapters --stage 2 --steps $(ADAPTER2_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
 
 # Ablation protocol (sized for 2 cores): every ablation is a short stage 2 (ABL_STEPS) from the
 # one shared stage-1 run; (b') is the full method under the same protocol, so (c)-(f) compare to it.
@@ -105,10 +127,11 @@ train-ablations: $(VENV)/.full
 	$(ABL) --ablation ga_frozen
 
 export-condition: $(VENV)/.full
-	$(PY) -m anyact_export.adapter --base runs/mask/best.pt --adapter runs/adapter2/best.pt --out models/condition
+	$(PY) -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2/best.pt --out models/condition
 
 eval: $(VENV)/.full data
 	$(PY) -m anyact_training.eval_condition --takes 100 --out results/condition.md
+	$(PY) -m anyact_training.eval_condition --takes 100 --prompt neutral --methods b0,b --out results/condition_neutral.md
 
 # ---- path B of the video feature extractor: synthetic renders -> keypoint heads -> ONNX ------
 .PHONY: render-deps browser-deps vfe-data train-vfe export-vfe eval-vfe demo-clip

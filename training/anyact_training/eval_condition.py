@@ -39,7 +39,7 @@ from .train_adapters import AdapterBundle
 
 METHODS = {
     "a": ("text-only base", None),
-    "b0": ("2D-LA shipped in session 2 (Bandai only, no augmentation)", "onnx:models/condition/mask_transformer_cue.onnx"),
+    "b0": ("2D-LA as shipped in models/condition", "onnx:models/condition/mask_transformer_cue.onnx"),
     "b": ("2D-LA (full method)", "adapter2"),
     "b'": ("2D-LA, ablation protocol", "adapter2_short"),
     "c": ("without L_3D", "adapter2_no_l3d"),
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
                 missing.append(f"({key}) {METHODS[key][0]}: {path} missing")
                 continue
             adapters[key] = cue_adapter_from_onnx(path, base)
-            trained[key] = "session 2: 2000 (shipped graph)"
+            trained[key] = "shipped graph"
             continue
         path = args.runs / run / "best.pt"
         if not path.exists():
