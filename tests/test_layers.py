@@ -67,18 +67,8 @@ KNOWN_LAYER_EXCEPTIONS = {
 # ---- (d) reaching into a private name of another module, as of today: (file, module, name) -------
 KNOWN_PRIVATE = {
     # the jitter-free orthographic projection behind JD-Min, reused by the OOD evaluation
-    ("training/anyact_training/eval_ood.py", "anyact_runtime.metrics", "_ortho_project"),
-    # the one ONNX export helper, shared by the other exporters and by recover.py's parity checks
-    ("export/anyact_export/vfe.py", "anyact_export.generator", "_export"),
-    ("export/anyact_export/adapter.py", "anyact_export.generator", "_export"),
-    ("training/anyact_training/recover.py", "anyact_export.generator", "_export"),
     # the worker drops the generator's cached default instance after warming it
     ("runtime/anyact_runtime/server/worker.py", "anyact_runtime.generator", "_default"),
-    # the ONNX initializer reader of the recovery, reused for the adapter data and the decoder
-    # re-export (export/anyact_export/decoder.py is new in issue 12, not yet committed at the time)
-    ("training/anyact_training/adapter_data.py", "anyact_training.recover", "_initializers"),
-    ("export/anyact_export/decoder.py", "anyact_training.recover", "_initializers"),
-    ("export/anyact_export/decoder.py", "anyact_export.generator", "_export"),
     # the cue augmentation reuses the projection's temporal smoothing
     ("training/anyact_training/augment.py", "anyact_runtime.projection", "_gaussian_smooth"),
 }

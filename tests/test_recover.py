@@ -300,11 +300,11 @@ def test_broken_initializer_is_named(tiny, tmp_path, rel, name, how):
 def test_merged_initializers_are_refused(tmp_path):
     """Untouched tiny_models(): torch.onnx stores all-ones LayerNorm weights once, so the probe's
     names are not all in the graph: a clear error, never silently misplaced weights."""
-    from anyact_export.generator import _export, example_inputs
+    from anyact_export.generator import export_onnx, example_inputs
     mask = tiny_models(seed=0)[1]
     tokens, text, drop, lengths, _ = example_inputs(mask.c)  # as export_models writes the graph
     (tmp_path / "base").mkdir()
-    _export(mask, (tokens[..., 0], text, drop, lengths), tmp_path / "base" / "mask_transformer.onnx",
+    export_onnx(mask, (tokens[..., 0], text, drop, lengths), tmp_path / "base" / "mask_transformer.onnx",
             ["tokens", "text", "drop", "lengths"], ["logits"], {"tokens": {0: "batch", 1: "tokens"}})
     with pytest.raises(R.RecoveryError, match=r"initializer '.*ln.*' is missing.*merged"):
         R.mask_transformer_from_onnx(tmp_path / "base" / "mask_transformer.onnx", mask.c)

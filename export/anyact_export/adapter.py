@@ -21,7 +21,7 @@ import torch.nn as nn
 
 from anyact_training.adapters import Adapter, adapted_logits
 
-from .generator import _export
+from .generator import export_onnx
 
 
 class CueMaskGraph(nn.Module):
@@ -44,7 +44,7 @@ def export_cue_graph(out: Path, base, adapter: Adapter, card: dict | None = None
             torch.randn(b, 4 * n, 30, generator=g), torch.tensor([1.0, 1.0, 0.0]))
     bn = {0: "batch", 1: "tokens"}
     path = out / "mask_transformer_cue.onnx"
-    _export(CueMaskGraph(base, adapter), args, path, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
+    export_onnx(CueMaskGraph(base, adapter), args, path, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
             {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
              "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
     card = dict(card or {})

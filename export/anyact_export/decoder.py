@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from anyact_training.recover import _initializers
+from anyact_training.recover import graph_weights
 from anyact_training.tokens import load_tokenizer
 
-from .generator import DecoderGraph, _export
+from .generator import DecoderGraph, export_onnx
 
 
 def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
@@ -28,14 +28,15 @@ def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
     graph = st["config"].get("frozen_decoder")
     if not graph:
         raise SystemExit(f"error: {tokenizer_ckpt} was not trained against a shipped decoder (--frozen-decoder)")
-    old = _initializers(Path(graph))
+    old = graph_weights(Path(graph))
     tok = load_tokenizer(tokenizer_ckpt)
     for q, book in enumerate(tok.rvq.books):  # the point of the fine-tuning: the codebooks did not move
-        if not np.array_equal(book.codes.numpy(), old[f"tok.rvq.books.{q}.codes"]):
+        # (up to fp16 rounding: the shipped graph may store its weights as fp16, anyact_export.compact)
+        if not np.allclose(book.codes.numpy(), old[f"tok.rvq.books.{q}.codes"], rtol=2 ** -10, atol=1e-6):
             raise SystemExit(f"error: codebook {q} of {tokenizer_ckpt} differs from {graph}'s: the base's tokens would change meaning")
     path = out / "decoder.onnx"
     tokens = torch.zeros(2, 7, tok.c.num_quantizers, dtype=torch.long)
-    _export(DecoderGraph(tok, old["mean"], old["std"]), (tokens,), path, ["tokens"], ["features"],
+    export_onnx(DecoderGraph(tok, old["mean"], old["std"]), (tokens,), path, ["tokens"], ["features"],
             {"tokens": {0: "batch", 1: "tokens"}, "features": {0: "batch", 1: "frames"}})
     card_path = out / "base.json"
     card = json.loads(card_path.read_text())

@@ -37,7 +37,7 @@ class DecoderGraph(nn.Module):
         return self.tok.decode(tokens) * self.std + self.mean
 
 
-def _export(module: nn.Module, args: tuple, path: Path, inputs: list[str], outputs: list[str], dyn: dict) -> None:
+def export_onnx(module: nn.Module, args: tuple, path: Path, inputs: list[str], outputs: list[str], dyn: dict) -> None:
     module.eval()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -62,15 +62,15 @@ def export_models(out: Path, tokenizer: RVQVAE, mask: MaskTransformer, residual:
     c = mask.c
     tokens, text, drop, lengths, q = example_inputs(c)
     b_n = {0: "batch", 1: "tokens"}
-    _export(mask, (tokens[..., 0], text, drop, lengths), out / "mask_transformer.onnx",
+    export_onnx(mask, (tokens[..., 0], text, drop, lengths), out / "mask_transformer.onnx",
             ["tokens", "text", "drop", "lengths"], ["logits"],
             {"tokens": b_n, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": b_n})
-    _export(residual, (tokens, q, text, drop, lengths), out / "residual_transformer.onnx",
+    export_onnx(residual, (tokens, q, text, drop, lengths), out / "residual_transformer.onnx",
             ["tokens", "q", "text", "drop", "lengths"], ["logits"],
             {"tokens": b_n, "q": {0: "batch"}, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": b_n})
-    _export(DecoderGraph(tokenizer, mean, std), (tokens,), out / "decoder.onnx", ["tokens"], ["features"],
+    export_onnx(DecoderGraph(tokenizer, mean, std), (tokens,), out / "decoder.onnx", ["tokens"], ["features"],
             {"tokens": b_n, "features": {0: "batch", 1: "frames"}})
-    _export(length, (text,), out / "length_estimator.onnx", ["text"], ["logits"], {"text": {0: "batch"}, "logits": {0: "batch"}})
+    export_onnx(length, (text,), out / "length_estimator.onnx", ["text"], ["logits"], {"text": {0: "batch"}, "logits": {0: "batch"}})
     card = dict(card or {})
     card["config"] = {"num_codes": c.num_codes, "num_quantizers": c.num_quantizers, "max_tokens": c.max_tokens,
                       "downsample": 2 ** tokenizer.c.down_t, "fps": 20.0, "feature_dim": tokenizer.c.feature_dim,

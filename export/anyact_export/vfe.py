@@ -17,14 +17,14 @@ import torch
 
 from anyact_training.keypoint_head import HeadConfig, KeypointNet
 
-from .generator import _export
+from .generator import export_onnx
 
 
 def export_head(model: KeypointNet, path: Path, card: dict | None = None) -> dict:
     path.parent.mkdir(parents=True, exist_ok=True)
     s = model.c.input_size
     x = torch.rand(2, 3, s, s, generator=torch.Generator().manual_seed(0))
-    _export(model.eval(), (x,), path, ["image"], ["heatmaps"], {"image": {0: "batch"}, "heatmaps": {0: "batch"}})
+    export_onnx(model.eval(), (x,), path, ["image"], ["heatmaps"], {"image": {0: "batch"}, "heatmaps": {0: "batch"}})
     card = dict(card or {})
     card.update(input_size=s, stride=model.c.stride, head=model.c.to_dict(),
                 graph={"file": path.name, "bytes": path.stat().st_size,

@@ -34,7 +34,7 @@ from anyact_runtime.cue import normalize_local_3d
 from anyact_runtime.skeleton import CUE_JOINT_INDICES
 
 from . import augment
-from .recover import _initializers
+from .recover import graph_weights
 from .tokens import embed_texts, load_tokenizer
 
 CAPTIONS_PER_TAKE = 4
@@ -86,7 +86,7 @@ def build(processed: Path, encoder: Path, out: Path, copies: int = 2, views: int
     if not graph:
         raise SystemExit(f"error: {encoder} is not an encoder trained against the shipped decoder "
                          f"(train_tokenizer --frozen-decoder): its tokens would not be the base's")
-    inits = _initializers(Path(graph))
+    inits = graph_weights(Path(graph))
     mean, std = inits["mean"], inits["std"]
     tok = load_tokenizer(encoder)
     per_split, captions = {}, {augment.NEUTRAL_PROMPT}

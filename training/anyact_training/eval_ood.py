@@ -57,8 +57,8 @@ from anyact_runtime import sessions
 from anyact_runtime.cue import Cue, normalized
 from anyact_runtime.errors import AnyActError
 from anyact_runtime.features import FPS, features_to_motion
-from anyact_runtime.metrics import JD_VIEWS, _ortho_project, compute_metrics, dominant_frequency
-from anyact_runtime.projection import AugmentParams, CameraParams, project_cue
+from anyact_runtime.metrics import JD_VIEWS, compute_metrics, dominant_frequency
+from anyact_runtime.projection import AugmentParams, CameraParams, orthographic_view_project, project_cue
 from anyact_runtime.skeleton import CUE_JOINT_INDICES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 
 NEUTRAL_PROMPT = "a person moves"
@@ -413,7 +413,7 @@ def generated_frequency(joints: np.ndarray, view: int) -> float:
     """Dominant frequency of the generated sparse joints (root-relative) seen in JD view
     ``view`` — eval_condition's rhythm computation."""
     yaw, pitch = JD_VIEWS[view]
-    proj = _ortho_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [JOINT_INDEX["Hips"]]], yaw, pitch)
+    proj = orthographic_view_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [JOINT_INDEX["Hips"]]], yaw, pitch)
     return dominant_frequency(proj.reshape(len(joints), -1), FPS)
 
 

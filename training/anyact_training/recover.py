@@ -39,7 +39,7 @@ class RecoveryError(AnyActError):
 STORAGE_NODE_PREFIX = "fp16_storage_"  # the nodes of anyact_export.compact.store_fp16
 
 
-def _initializers(path: Path) -> dict[str, np.ndarray]:
+def graph_weights(path: Path) -> dict[str, np.ndarray]:
     """Every initializer by name, as float32 with the values the graph computes with: for a graph
     whose weights are stored compactly (anyact_export.compact: an fp16 tensor under the weight's
     own name, read through Cast, for fp16+int8 plus Cast(int8) * scale) the storage is undone."""
@@ -73,7 +73,7 @@ def _name_map(module: torch.nn.Module, export) -> dict[str, tuple[str, bool]]:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "probe.onnx"
         export(module, path)
-        probe = _initializers(path)
+        probe = graph_weights(path)
     out: dict[str, tuple[str, bool]] = {}
     for name, arr in probe.items():
         if name in state:
@@ -91,7 +91,7 @@ def _load(module: torch.nn.Module, export, shipped: Path, prefix: str = "") -> t
     """Fill `module` (of the shipped configuration) from the graph `shipped`. `prefix`: the name
     under which `module` sits in the exported wrapper (e.g. "base." in the cue graph)."""
     names = _name_map(module, export)
-    inits = _initializers(shipped)
+    inits = graph_weights(shipped)
     state = {k: v.clone() for k, v in module.state_dict().items()}
     filled = set()
     for onnx_name, (param, transposed) in names.items():
@@ -120,14 +120,14 @@ def base_config(models: Path = Path("models")) -> tuple[TransformerConfig, Token
 
 
 def mask_transformer_from_onnx(path: Path, c: TransformerConfig | None = None) -> MaskTransformer:
-    from anyact_export.generator import _export, example_inputs
+    from anyact_export.generator import export_onnx, example_inputs
     path = Path(path)
     c = c or base_config(path.parent.parent)[0]
 
     def export(m, p):
         tokens, text, drop, lengths, _ = example_inputs(c)
         b_n = {0: "batch", 1: "tokens"}
-        _export(m, (tokens[..., 0], text, drop, lengths), p, ["tokens", "text", "drop", "lengths"], ["logits"],
+        export_onnx(m, (tokens[..., 0], text, drop, lengths), p, ["tokens", "text", "drop", "lengths"], ["logits"],
                 {"tokens": b_n, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": b_n})
     model = _load(MaskTransformer(c), export, path)
     check_parity(path, lambda *a: model(*a), "mask", c)
@@ -148,10 +148,10 @@ class _Decoder(torch.nn.Module):
 def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RVQVAE, np.ndarray, np.ndarray]:
     """RVQVAE with the shipped decoder and codebooks (encoder untrained), and the feature
     mean / std the graph de-normalises with."""
-    from anyact_export.generator import _export
+    from anyact_export.generator import export_onnx
     path = Path(path)
     tc = tc or base_config(path.parent.parent)[1]
-    inits = _initializers(path)
+    inits = graph_weights(path)
 
     def init(name: str, shape) -> np.ndarray:
         if name not in inits:
@@ -165,7 +165,7 @@ def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RV
 
     def export(m, p):
         tokens = torch.zeros(1, 5, tc.num_quantizers, dtype=torch.long)
-        _export(m, (tokens,), p, ["tokens"], ["features"], {"tokens": {0: "batch", 1: "tokens"}, "features": {0: "batch", 1: "frames"}})
+        export_onnx(m, (tokens,), p, ["tokens"], ["features"], {"tokens": {0: "batch", 1: "tokens"}, "features": {0: "batch", 1: "frames"}})
     # codebooks are buffers: give them distinct values for the probe, then read them by name
     with torch.no_grad():
         for book in wrapper.tok.rvq.books:
@@ -193,7 +193,7 @@ def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RV
 def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
     """The shipped 2D-LA (models/condition/mask_transformer_cue.onnx) as an Adapter on `base`."""
     from anyact_export.adapter import CueMaskGraph, export_cue_graph  # noqa: F401 (same exporter)
-    from anyact_export.generator import _export
+    from anyact_export.generator import export_onnx
 
     from .adapters import Adapter
     path = Path(path)
@@ -208,7 +208,7 @@ def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
                 torch.tensor([1.0, 0.0, 0.0]), torch.full((b,), n, dtype=torch.long),
                 torch.randn(b, 4 * n, 30, generator=g), torch.tensor([1.0, 1.0, 0.0]))
         bn = {0: "batch", 1: "tokens"}
-        _export(m, args, p, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
+        export_onnx(m, args, p, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
                 {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
                  "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
     _load(wrapper, export, path)
@@ -247,7 +247,7 @@ def check_parity(path: Path, fn, kind: str, c, tol: float = 1e-4) -> float:
 
 
 def residual_transformer_from_onnx(path: Path, c: TransformerConfig | None = None):
-    from anyact_export.generator import _export, example_inputs
+    from anyact_export.generator import export_onnx, example_inputs
 
     from .generator import ResidualTransformer
     path = Path(path)
@@ -256,7 +256,7 @@ def residual_transformer_from_onnx(path: Path, c: TransformerConfig | None = Non
     def export(m, p):
         tokens, text, drop, lengths, q = example_inputs(c)
         b_n = {0: "batch", 1: "tokens"}
-        _export(m, (tokens, q, text, drop, lengths), p, ["tokens", "q", "text", "drop", "lengths"], ["logits"],
+        export_onnx(m, (tokens, q, text, drop, lengths), p, ["tokens", "q", "text", "drop", "lengths"], ["logits"],
                 {"tokens": b_n, "q": {0: "batch"}, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
                  "logits": b_n})
     model = _load(ResidualTransformer(c), export, path)
