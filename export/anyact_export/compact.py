@@ -31,7 +31,9 @@ if neither does, the graph stays fp32. The checks run the runtime's own code:
 * generator graphs (``mask_transformer``, ``residual_transformer``, ``mask_transformer_cue``,
   ``length_estimator``): the runtime's numpy sampling loop with the same seeded draws, several
   prompts (and for the cue graph several cues, among them the shipped demo clip's tracked cue):
-  the tokens (lengths) must be identical;
+  the tokens (lengths) must be identical. The cue graph repeats the base masked transformer's
+  weights and the runtime takes two of its three guidance rows from the base graph when both
+  agree, so it is only stored the way ``base/mask_transformer.onnx`` is;
 * ``decoder``: features, root-relative joints and the hips' path of sampled tokens within
   :data:`DECODER_TOLERANCE`;
 * ``text_encoder``: prompt vectors within :data:`TEXT_MIN_COSINE` of the fp32-stored graph's,
@@ -335,9 +337,11 @@ def _cue_parity(graph: Path, cand_dir: Path, prompts=PROMPTS[:6] + (None,), seed
                 differ += int(not np.array_equal(a, b))
             ids = np.where(np.arange(len(feat) // ref.downsample) % 3 == 0, ref.mask_id, a[:, 0])
             worst = max(worst, float(np.abs(ref.cue_logits(ids, vec, feat) - cand.cue_logits(ids, vec, feat)).max()))
+    split = getattr(cand, "split_rows_match", None)
+    split = None if split is None else bool(split())  # the runtime's u/t rows from the base graph still hold
     return {"check": "cue-guided sampling, same draws: identical tokens", "cases": cases, "prompts": len(prompts),
             "cues": len(cues), "seeds": list(seeds), "sequences_differing": differ,
-            "logits_max_abs_diff": worst, "passed": differ == 0}
+            "logits_max_abs_diff": worst, "split_rows_match": split, "passed": differ == 0 and split is not False}
 
 
 def _length_parity(graph: Path, cand_dir: Path, prompts=PROMPTS + (None,), seeds=tuple(range(20))) -> dict:
@@ -545,6 +549,23 @@ def _card_entry(graph: Path, sha: str) -> tuple[Path, dict, dict]:
                        f"the card is stale (re-export the graph) or missing")
 
 
+def _storages_for(graph: Path, storages: tuple, log) -> tuple:
+    """The cue graph holds the base masked transformer's weights, and the runtime takes its u/t
+    guidance rows from the base graph when the two agree (BaseGenerator.split_rows_match): so it
+    is stored only the way ``base/mask_transformer.onnx`` is (the same weights then come out
+    the same), or stays fp32 alongside an fp32 base."""
+    if graph.name != "mask_transformer_cue.onnx":
+        return storages
+    base = _sibling(graph, "base") / "mask_transformer.onnx"
+    if not base.is_file():
+        return storages
+    like = storage(onnx.load(str(base), load_external_data=False))
+    if like not in storages:
+        log(f"{graph}: stays fp32: its base part must be stored like {base} ({like})")
+        return ()
+    return (like,)
+
+
 def compact(graph: str | Path, *, check: bool = True, retry: bool = False, storages=STORAGES, log=print,
             **check_kwargs) -> dict:
     """Store ``graph``'s weights in place in the first of ``storages`` whose parity check passes
@@ -565,6 +586,7 @@ def compact(graph: str | Path, *, check: bool = True, retry: bool = False, stora
         log(f"{graph}: kept fp32, every storage failed its parity check before ("
             + "; ".join(f"{k}: {_summary(v)}" for k, v in tried.items()) + "); --retry checks again")
         return {STORAGE_KEY: FP32, "unchanged": True}
+    storages = _storages_for(graph, tuple(storages), log)
     results: dict[str, dict] = {}
     chosen = FP32
     with tempfile.TemporaryDirectory(prefix="anyact_compact_") as d:
@@ -594,6 +616,8 @@ def compact(graph: str | Path, *, check: bool = True, retry: bool = False, stora
                 from anyact_runtime.sessions import clear_cache
                 clear_cache()
                 break
+    if not storages:
+        return {STORAGE_KEY: FP32, "unchanged": True}
     if chosen != FP32:
         if "bytes" in entry:
             entry["bytes"] = graph.stat().st_size
@@ -610,8 +634,9 @@ def compact(graph: str | Path, *, check: bool = True, retry: bool = False, stora
 
 
 def _summary(parity: dict) -> str:
-    keys = ("cases", "sequences_differing", "logits_max_abs_diff", "features_max_abs", "local_joints_max_abs_mm",
-            "hips_drift_max_per_path", "min_cosine", "max_px_confident", "points_over_tolerance", "threshold_flips")
+    keys = ("cases", "sequences_differing", "logits_max_abs_diff", "split_rows_match", "features_max_abs",
+            "local_joints_max_abs_mm", "hips_drift_max_per_path", "min_cosine", "max_px_confident",
+            "points_over_tolerance", "threshold_flips")
     if parity.get("passed") is None:
         return parity.get("check", "")
     return ", ".join(f"{k} {parity[k]:.3g}" if isinstance(parity[k], float) else f"{k} {parity[k]}"
