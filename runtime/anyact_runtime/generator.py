@@ -15,10 +15,11 @@ Guidance: the conditional and unconditional rows (drop flag 0 / 1) are batched i
 With a cue (``models/condition/mask_transformer_cue.onnx``, the base + 2D-LA graph), three rows:
 u (no text, no cue), t (text) and tc (text + cue), logits = u + cond_scale (t - u) + cue_scale
 (tc - t). The cue graph's rows with ``cue_drop = 1`` still compute the adapter (its output is
-multiplied by 0), so by default (``BaseGenerator.split_cue_rows``) u and t run on the plain base
-graph and only tc on the cue graph: two runs per step, the same logits (checked once per
+multiplied by 0); ``BaseGenerator.split_cue_rows = True`` runs u and t on the plain base graph
+and only tc on the cue graph instead: two runs per step, the same logits (checked once per
 process by :meth:`BaseGenerator.split_rows_match`, which falls back to the one three-row run if
-the two graphs disagree). ``make bench`` measures both.
+the two graphs disagree). ``make bench`` measures both: on an idle machine here the split was
+slower (split / batched 1.41 at K = 1, 1.27 at K = 4), so the default is the one batched run.
 
 Best-of-K (``SampleOptions.candidates``, cue only): K candidates are decoded side by side in
 the same runs (3K cue rows per masked step, 2K residual rows per layer, K decoder rows), and the
@@ -91,7 +92,7 @@ class BaseGenerator:
     cue graph (two runs per step) instead of all three on the cue graph (see the module
     docstring); the logits are the same either way."""
 
-    split_cue_rows: bool = True
+    split_cue_rows: bool = False  # measured slower on an idle machine (see the module docstring)
 
     def __init__(self, model_dir: str | Path | None = None, text_model_dir: str | Path | None = None,
                  cue_model_dir: str | Path | None = None):
