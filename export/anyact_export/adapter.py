@@ -34,19 +34,24 @@ class CueMaskGraph(nn.Module):
         return adapted_logits(self.base, tokens, text, drop, lengths, [res])
 
 
-def export_cue_graph(out: Path, base, adapter: Adapter, card: dict | None = None) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
-    c = base.c
+def export_cue_module(module: nn.Module, path: Path) -> None:
+    """Write a CueMaskGraph (base + local adapter) as the cue graph."""
+    c = module.base.c
     g = torch.Generator().manual_seed(0)
     b, n = 3, 7
     args = (torch.randint(0, c.num_codes, (b, n), generator=g), torch.randn(b, c.text_dim, generator=g),
             torch.tensor([1.0, 0.0, 0.0]), torch.full((b,), n, dtype=torch.long),
             torch.randn(b, 4 * n, 30, generator=g), torch.tensor([1.0, 1.0, 0.0]))
     bn = {0: "batch", 1: "tokens"}
+    export_onnx(module, args, path, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
+                {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
+                 "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
+
+
+def export_cue_graph(out: Path, base, adapter: Adapter, card: dict | None = None) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
     path = out / "mask_transformer_cue.onnx"
-    export_onnx(CueMaskGraph(base, adapter), args, path, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
-            {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
-             "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
+    export_cue_module(CueMaskGraph(base, adapter), path)
     card = dict(card or {})
     card["graph"] = {"file": path.name, "bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     card["cue_channels"] = "per frame: 10 x (x, y) normalised cue joints (order of CUE_JOINT_NAMES), then 10 mask flags"

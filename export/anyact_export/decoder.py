@@ -20,7 +20,7 @@ import torch
 from anyact_training.recover import graph_weights
 from anyact_training.tokens import load_tokenizer
 
-from .generator import DecoderGraph, export_onnx
+from .generator import DecoderGraph, export_decoder_graph
 
 
 def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
@@ -35,9 +35,7 @@ def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
         if not np.allclose(book.codes.numpy(), old[f"tok.rvq.books.{q}.codes"], rtol=2 ** -10, atol=1e-6):
             raise SystemExit(f"error: codebook {q} of {tokenizer_ckpt} differs from {graph}'s: the base's tokens would change meaning")
     path = out / "decoder.onnx"
-    tokens = torch.zeros(2, 7, tok.c.num_quantizers, dtype=torch.long)
-    export_onnx(DecoderGraph(tok, old["mean"], old["std"]), (tokens,), path, ["tokens"], ["features"],
-            {"tokens": {0: "batch", 1: "tokens"}, "features": {0: "batch", 1: "frames"}})
+    export_decoder_graph(DecoderGraph(tok, old["mean"], old["std"]), tok.c.num_quantizers, path)
     card_path = out / "base.json"
     card = json.loads(card_path.read_text())
     card.setdefault("graphs", {})[path.name] = {"bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}

@@ -55,21 +55,37 @@ def example_inputs(c: TransformerConfig, b: int = 2, n: int = 7):
     return tokens, text, drop, lengths, q
 
 
+B_N = {0: "batch", 1: "tokens"}
+
+
+def export_mask_graph(mask: MaskTransformer, path: Path) -> None:
+    tokens, text, drop, lengths, _ = example_inputs(mask.c)
+    export_onnx(mask, (tokens[..., 0], text, drop, lengths), path, ["tokens", "text", "drop", "lengths"], ["logits"],
+                {"tokens": B_N, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": B_N})
+
+
+def export_residual_graph(residual: ResidualTransformer, path: Path) -> None:
+    tokens, text, drop, lengths, q = example_inputs(residual.c)
+    export_onnx(residual, (tokens, q, text, drop, lengths), path, ["tokens", "q", "text", "drop", "lengths"], ["logits"],
+                {"tokens": B_N, "q": {0: "batch"}, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
+                 "logits": B_N})
+
+
+def export_decoder_graph(decoder: nn.Module, num_quantizers: int, path: Path) -> None:
+    """`decoder`: a DecoderGraph (tokens (B, N, Q) -> de-normalised features)."""
+    tokens = torch.zeros(2, 7, num_quantizers, dtype=torch.long)
+    export_onnx(decoder, (tokens,), path, ["tokens"], ["features"], {"tokens": B_N, "features": {0: "batch", 1: "frames"}})
+
+
 def export_models(out: Path, tokenizer: RVQVAE, mask: MaskTransformer, residual: ResidualTransformer,
                   length: LengthEstimator, mean: np.ndarray, std: np.ndarray, card: dict | None = None) -> dict:
     """Write the four graphs and base.json into `out`; returns the card."""
     out.mkdir(parents=True, exist_ok=True)
     c = mask.c
-    tokens, text, drop, lengths, q = example_inputs(c)
-    b_n = {0: "batch", 1: "tokens"}
-    export_onnx(mask, (tokens[..., 0], text, drop, lengths), out / "mask_transformer.onnx",
-            ["tokens", "text", "drop", "lengths"], ["logits"],
-            {"tokens": b_n, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": b_n})
-    export_onnx(residual, (tokens, q, text, drop, lengths), out / "residual_transformer.onnx",
-            ["tokens", "q", "text", "drop", "lengths"], ["logits"],
-            {"tokens": b_n, "q": {0: "batch"}, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": b_n})
-    export_onnx(DecoderGraph(tokenizer, mean, std), (tokens,), out / "decoder.onnx", ["tokens"], ["features"],
-            {"tokens": b_n, "features": {0: "batch", 1: "frames"}})
+    _, text, _, _, _ = example_inputs(c)
+    export_mask_graph(mask, out / "mask_transformer.onnx")
+    export_residual_graph(residual, out / "residual_transformer.onnx")
+    export_decoder_graph(DecoderGraph(tokenizer, mean, std), c.num_quantizers, out / "decoder.onnx")
     export_onnx(length, (text,), out / "length_estimator.onnx", ["text"], ["logits"], {"text": {0: "batch"}, "logits": {0: "batch"}})
     card = dict(card or {})
     card["config"] = {"num_codes": c.num_codes, "num_quantizers": c.num_quantizers, "max_tokens": c.max_tokens,

@@ -120,16 +120,10 @@ def base_config(models: Path = Path("models")) -> tuple[TransformerConfig, Token
 
 
 def mask_transformer_from_onnx(path: Path, c: TransformerConfig | None = None) -> MaskTransformer:
-    from anyact_export.generator import export_onnx, example_inputs
+    from anyact_export.generator import export_mask_graph
     path = Path(path)
     c = c or base_config(path.parent.parent)[0]
-
-    def export(m, p):
-        tokens, text, drop, lengths, _ = example_inputs(c)
-        b_n = {0: "batch", 1: "tokens"}
-        export_onnx(m, (tokens[..., 0], text, drop, lengths), p, ["tokens", "text", "drop", "lengths"], ["logits"],
-                {"tokens": b_n, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"}, "logits": b_n})
-    model = _load(MaskTransformer(c), export, path)
+    model = _load(MaskTransformer(c), export_mask_graph, path)
     check_parity(path, lambda *a: model(*a), "mask", c)
     return model
 
@@ -148,7 +142,7 @@ class _Decoder(torch.nn.Module):
 def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RVQVAE, np.ndarray, np.ndarray]:
     """RVQVAE with the shipped decoder and codebooks (encoder untrained), and the feature
     mean / std the graph de-normalises with."""
-    from anyact_export.generator import export_onnx
+    from anyact_export.generator import export_decoder_graph
     path = Path(path)
     tc = tc or base_config(path.parent.parent)[1]
     inits = graph_weights(path)
@@ -164,8 +158,7 @@ def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RV
     wrapper = _Decoder(RVQVAE(tc), inits["mean"], inits["std"])
 
     def export(m, p):
-        tokens = torch.zeros(1, 5, tc.num_quantizers, dtype=torch.long)
-        export_onnx(m, (tokens,), p, ["tokens"], ["features"], {"tokens": {0: "batch", 1: "tokens"}, "features": {0: "batch", 1: "frames"}})
+        export_decoder_graph(m, tc.num_quantizers, p)
     # codebooks are buffers: give them distinct values for the probe, then read them by name
     with torch.no_grad():
         for book in wrapper.tok.rvq.books:
@@ -192,26 +185,14 @@ def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RV
 
 def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
     """The shipped 2D-LA (models/condition/mask_transformer_cue.onnx) as an Adapter on `base`."""
-    from anyact_export.adapter import CueMaskGraph, export_cue_graph  # noqa: F401 (same exporter)
-    from anyact_export.generator import export_onnx
+    from anyact_export.adapter import CueMaskGraph, export_cue_module
 
     from .adapters import Adapter
     path = Path(path)
     adapter = Adapter(base, "local2d")
     wrapper = CueMaskGraph(MaskTransformer(base.c), adapter)
 
-    def export(m, p):
-        c = base.c
-        g = torch.Generator().manual_seed(0)
-        b, n = 3, 7
-        args = (torch.randint(0, c.num_codes, (b, n), generator=g), torch.randn(b, c.text_dim, generator=g),
-                torch.tensor([1.0, 0.0, 0.0]), torch.full((b,), n, dtype=torch.long),
-                torch.randn(b, 4 * n, 30, generator=g), torch.tensor([1.0, 1.0, 0.0]))
-        bn = {0: "batch", 1: "tokens"}
-        export_onnx(m, args, p, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
-                {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
-                 "cue": {0: "batch", 1: "frames"}, "cue_drop": {0: "batch"}, "logits": bn})
-    _load(wrapper, export, path)
+    _load(wrapper, export_cue_module, path)
     check_parity(path, lambda *a: wrapper(*a), "cue", base.c)  # the graph as recovered, with its own base
     # the shipped graph's base must be the frozen base we were given, up to fp16 rounding: a compact
     # weight storage (anyact_export.compact) may store the two graphs differently (fp32/fp16/fp16+int8)
@@ -247,19 +228,13 @@ def check_parity(path: Path, fn, kind: str, c, tol: float = 1e-4) -> float:
 
 
 def residual_transformer_from_onnx(path: Path, c: TransformerConfig | None = None):
-    from anyact_export.generator import export_onnx, example_inputs
+    from anyact_export.generator import export_residual_graph
 
     from .generator import ResidualTransformer
     path = Path(path)
     c = c or base_config(path.parent.parent)[0]
 
-    def export(m, p):
-        tokens, text, drop, lengths, q = example_inputs(c)
-        b_n = {0: "batch", 1: "tokens"}
-        export_onnx(m, (tokens, q, text, drop, lengths), p, ["tokens", "q", "text", "drop", "lengths"], ["logits"],
-                {"tokens": b_n, "q": {0: "batch"}, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},
-                 "logits": b_n})
-    model = _load(ResidualTransformer(c), export, path)
+    model = _load(ResidualTransformer(c), export_residual_graph, path)
     import onnxruntime as ort
     g = torch.Generator().manual_seed(7)
     b, n = 3, 9
