@@ -392,7 +392,7 @@ def test_api_listing_cancel_queue_limit_and_downloads(server_factory, tmp_path):
     assert srv.json("GET", f"/jobs/{ids[0]}")[1]["status"] == "cancelled"  # the abandoned run did not finish it
     assert db_rows(srv.data, "SELECT COUNT(*) FROM completions WHERE job IN (?, ?)", (ids[0], ids[3]))[0][0] == 0
     assert srv.request("GET", f"/jobs/{ids[3]}/result.bvh")[0] == 409
-    status, body, _ = srv.json("DELETE", f"/jobs/{ids[2]}")
+    status, body, _ = srv.json("POST", f"/jobs/{ids[2]}/cancel")
     assert status == 409 and "already done" in body["error"]
 
     # downloads: full, HEAD, a byte range; absent files are 404 with a reason
@@ -409,6 +409,10 @@ def test_api_listing_cancel_queue_limit_and_downloads(server_factory, tmp_path):
     job = srv.json("GET", f"/jobs/{ids[2]}")[1]
     assert set(job["timings"]) >= {"queued_s", "generating_s", "writing_s", "run_s"}
     assert job["files"] == {"result.bvh": f"/jobs/{ids[2]}/result.bvh"} and job["result"]["frames"] == 24
+    # DELETE of a finished job deletes it (a queued or running one is cancelled, above)
+    status, body, _ = srv.json("DELETE", f"/jobs/{ids[2]}")
+    assert status == 200 and body["status"] == "deleted", body
+    assert srv.request("GET", f"/jobs/{ids[2]}")[0] == 404 and not (srv.data / "jobs" / ids[2]).exists()
 
 
 def test_preview_option_renders_a_file_or_warns(server_factory, tmp_path):
@@ -438,20 +442,26 @@ def test_preview_option_renders_a_file_or_warns(server_factory, tmp_path):
 
 
 def test_job_timeout_kills_the_worker_and_the_server_keeps_serving(server_factory):
-    srv = server_factory(workers=1, args=("--job-timeout", "1"), env={"ANYACT_SERVER_DEBUG_DELAY": "4"}).start()
+    """Robust under load: nothing here depends on how fast the machine is, only on order (the
+    job runs 30 s in its generating stage, the timeout is 1 s; waits are generous)."""
+    srv = server_factory(workers=1, args=("--job-timeout", "1"), env={"ANYACT_SERVER_DEBUG_DELAY": "30"}).start()
     before = srv.worker_pids()
     status, body, _ = srv.submit(json_body={"text": "a person walks", "options": {"seconds": 1.2}})
-    job = srv.wait_job(body["id"], timeout=20)
+    assert status == 202, body
+    job = srv.wait_job(body["id"], timeout=120)
     assert job["status"] == "failed" and job["message"].startswith("timeout"), job
-    deadline = time.time() + 30
+    deadline = time.time() + 120
+    h = srv.health()
     while time.time() < deadline:
         h = srv.health()
-        if h["workers"]["ready"] == 1 and srv.worker_pids() != before:
+        pids = [int(w["pid"]) for w in h["workers"]["list"]]
+        if h["workers"]["ready"] == 1 and pids and pids != before and not pid_alive(before[0]):
             break
         time.sleep(0.2)
-    assert srv.worker_pids() != before and not pid_alive(before[0])  # killed and replaced
-    assert h["workers"]["restarts"] >= 1
+    assert srv.worker_pids() != before and not pid_alive(before[0]), h  # killed and replaced
+    assert h["workers"]["restarts"] >= 1 and h["status"] == "ok", h
     assert db_rows(srv.data, "SELECT COUNT(*) FROM completions")[0][0] == 0
+    assert srv.json("GET", f"/jobs/{body['id']}")[1]["status"] == "failed"  # the killed run did not finish it
 
 
 def test_kill9_server_and_worker_loses_nothing_and_does_nothing_twice(server_factory, tmp_path):

@@ -116,7 +116,7 @@ MP = f"multipart/form-data; boundary={BOUNDARY}"
 
 def _chunked_oversize(srv):
     """A well-formed video part sent in 1 MB chunks past the limit: refused while reading."""
-    head = (f"POST /jobs HTTP/1.1\r\nHost: x\r\nContent-Type: {MP}\r\nTransfer-Encoding: chunked\r\n\r\n").encode()
+    head = (f"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: {MP}\r\nTransfer-Encoding: chunked\r\n\r\n").encode()
     first = (f'--{BOUNDARY}\r\nContent-Disposition: form-data; name="video"; filename="big.mp4"\r\n'
              f"Content-Type: video/mp4\r\n\r\n").encode()
     piece = b"a" * (1024 * 1024)
@@ -139,7 +139,7 @@ CASES = [
      lambda s, f: post_raw(s, f"--{BOUNDARY}\r\nContent-Type: text/plain\r\n\r\nhi\r\n--{BOUNDARY}--\r\n".encode(), MP),
      {400}, "content-disposition"),
     ("truncated-upload-body",
-     lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: x\r\nContent-Type: {MP}\r\nContent-Length: 100000\r\n\r\n"
+     lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: {MP}\r\nContent-Length: 100000\r\n\r\n"
                           f"--{BOUNDARY}\r\nContent-Disposition: form-data; name=\"video\"; filename=\"a.mp4\"\r\n\r\n"
                           ).encode() + b"\0" * 1000, shutdown=True), {400}, "truncated"),
     ("unknown-field", lambda s, f: post_form(s, [("text", "hi"), ("evil", "x")]), {400}, "unknown form field"),
@@ -201,14 +201,14 @@ CASES = [
     ("filename-backslash", lambda s, f: post_form(s, [("cue", f["cue"], "..\\..\\boot.ini")]), {400}, "path separator"),
     ("filename-nul", lambda s, f: post_form(s, [("video", f["small"], b"clip.mp4\x00.png")]), {400}, "nul"),
     ("oversize-content-length",
-     lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: x\r\nContent-Type: {MP}\r\n"
+     lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: {MP}\r\n"
                           f"Content-Length: {(UPLOAD_MB + 1) * 1024 * 1024}\r\n\r\n").encode()), {413}, "limit"),
     ("oversize-chunked", lambda s, f: _chunked_oversize(s), {413}, "limit"),
-    ("bad-transfer-encoding", lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: x\r\nContent-Type: {MP}\r\n"
+    ("bad-transfer-encoding", lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: {MP}\r\n"
                                                    f"Transfer-Encoding: gzip\r\n\r\n").encode()), {400}, "transfer-encoding"),
-    ("no-content-length", lambda s, f: raw(s, f"POST /jobs HTTP/1.1\r\nHost: x\r\nContent-Type: {MP}\r\n\r\n".encode()),
+    ("no-content-length", lambda s, f: raw(s, f"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: {MP}\r\n\r\n".encode()),
      {411}, "content-length"),
-    ("bad-content-length", lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: x\r\nContent-Type: {MP}\r\n"
+    ("bad-content-length", lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: {MP}\r\n"
                                                 f"Content-Length: -5\r\n\r\n").encode()), {400}, "content-length"),
     ("json-body-wrong-type", lambda s, f: post_raw(s, b"[1, 2, 3]", "application/json"), {400}, "object"),
     ("json-body-bad-text", lambda s, f: post_raw(s, b'{"text": 42}', "application/json"), {400}, "text must be a string"),
@@ -223,12 +223,49 @@ CASES = [
      {405}, "not allowed"),
     ("wrong-method-delete-health", lambda s, f: s.json("DELETE", "/health")[:2], {405}, "not allowed"),
     ("wrong-method-get-cancel", lambda s, f: s.json("GET", "/jobs/" + "c" * 32 + "/cancel")[:2], {405}, "not allowed"),
-    ("unknown-method", lambda s, f: raw(s, b"BREW /jobs HTTP/1.1\r\nHost: x\r\n\r\n"), {405}, "not allowed"),
+    ("unknown-method", lambda s, f: raw(s, b"BREW /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"), {405}, "not allowed"),
     ("garbage-request-line", lambda s, f: raw(s, b"\x16\x03\x01 hello there\r\n\r\n"), {400}, "bad"),
     ("bad-query", lambda s, f: s.json("GET", "/jobs?limit=abc")[:2], {400}, "limit must be an integer"),
     ("bad-status-filter", lambda s, f: s.json("GET", "/jobs?status=evil")[:2], {400}, "status must be one of"),
     ("probe-non-video", lambda s, f: post_form(s, [("video", b"nope" * 100, "x.mov")], path="/probe"), {400}, "cannot open"),
+    # issue 13 §1
+    ("json-lone-surrogate-text", lambda s, f: post_raw(s, b'{"text": "\\ud800 jumps"}', "application/json"),
+     {400}, "text contains a lone utf-16 surrogate"),
+    ("json-lone-surrogate-option", lambda s, f: post_raw(s, b'{"text": "hi", "options": {"path": [["\\udc00", 1]]}}',
+                                                        "application/json"), {400}, "options.path[0][0]"),
+    ("form-options-lone-surrogate", lambda s, f: post_form(s, [("text", "hi"), ("options", '{"seed": 1, "\\ud83d": 2}')]),
+     {400}, "surrogate"),
+    ("keypoints-lone-surrogate", lambda s, f: post_form(s, kp_fields(f, {})[:2] + [
+        ("keypoints", '{"frame": 0, "points": {"root": [1, 1]}, "note": "\\udfff"}')]), {400}, "keypoints.note"),
+    ("seconds-below-model-minimum", lambda s, f: post_raw(s, b'{"text": "hi", "options": {"seconds": 1e-300}}',
+                                                         "application/json"), {400}, "at least 0.2"),
+    ("seconds-below-one-token", lambda s, f: post_form(s, [("text", "hi"), ("options", '{"seconds": 0.1}')]),
+     {400}, "shortest motion"),
+    ("cross-origin-post", lambda s, f: post_raw(s, b'{"text": "hi"}', "application/json",
+                                                extra={"Origin": "http://evil.example"}), {403}, "cross-origin"),
+    ("cross-origin-delete", lambda s, f: s.json("DELETE", "/jobs/" + "d" * 32, headers={"Origin": "null"})[:2],
+     {403}, "origin"),
+    ("cross-origin-form", lambda s, f: post_form_origin(s, "https://127.0.0.1.evil.example"), {403}, "cross-origin"),
+    ("dns-rebinding-host", lambda s, f: s.json("GET", "/jobs", headers={"Host": "evil.example:8765"})[:2],
+     {421}, "does not answer to host"),
+    ("dns-rebinding-host-download", lambda s, f: s.json("GET", "/jobs/" + "a" * 32 + "/result.bvh",
+                                                          headers={"Host": "attacker.test"})[:2], {421}, "host"),
+    ("missing-host-http11", lambda s, f: raw(s, b"GET /health HTTP/1.1\r\n\r\n"), {400}, "host header is missing"),
+    ("duplicate-host", lambda s, f: raw(s, b"GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\nHost: evil.example\r\n\r\n"),
+     {400}, "2 host headers"),
+    ("duplicate-content-length", lambda s, f: raw(s, (f"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: {MP}\r\n"
+                                                      f"Content-Length: 5\r\nContent-Length: 50\r\n\r\nhello").encode()),
+     {400}, "2 content-length headers"),
+    ("duplicate-equal-content-length", lambda s, f: raw(s, (b"POST /jobs HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                                                            b"Content-Type: application/json\r\nContent-Length: 2\r\n"
+                                                            b"Content-Length: 2\r\n\r\n{}")), {400}, "content-length"),
 ]
+
+
+def post_form_origin(srv, origin):
+    body, ctype = multipart([("text", "hi")])
+    status, obj, _ = srv.json("POST", "/jobs", body, {"Content-Type": ctype, "Origin": origin})
+    return status, obj
 
 
 def test_corpus_is_big_enough():
@@ -257,7 +294,10 @@ def test_good_requests_still_work_after_the_corpus(srv, files, tmp_path):
     assert status == 202, body
     job = srv.wait_job(body["id"], timeout=60)
     assert job["status"] == "done", job
-    # a finished job cannot be cancelled
-    status, obj, _ = srv.json("DELETE", f"/jobs/{body['id']}")
+    # a finished job cannot be cancelled; DELETE deletes it
+    status, obj, _ = srv.json("POST", f"/jobs/{body['id']}/cancel")
     assert status == 409 and "already done" in obj["error"]
+    status, obj, _ = srv.json("DELETE", f"/jobs/{body['id']}")
+    assert status == 200 and obj["status"] == "deleted", obj
+    assert srv.json("GET", f"/jobs/{body['id']}")[0] == 404
     assert not list((srv.data / "tmp").iterdir())  # no upload left behind

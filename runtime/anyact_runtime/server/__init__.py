@@ -34,15 +34,41 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--job-timeout", type=float, default=300.0, help="seconds a job may run before it is failed (default 300)")
     p.add_argument("--max-upload-mb", type=float, default=50.0, help="max request body in MB (default 50)")
     p.add_argument("--max-seconds", type=float, default=60.0, help="max video duration in seconds (default 60)")
+    p.add_argument("--job-deadline", type=float, default=None,
+                   help="seconds from a job's first start, across re-runs, before it is failed (default 2 x --job-timeout)")
+    p.add_argument("--worker-stall-timeout", type=float, default=20.0,
+                   help="seconds without a heartbeat before a worker is killed and replaced (default 20)")
+    p.add_argument("--header-timeout", type=float, default=10.0,
+                   help="seconds a request's line and headers may take to arrive (default 10; also the keep-alive idle time)")
+    p.add_argument("--request-timeout", type=float, default=120.0,
+                   help="seconds a whole request, upload included, may take to arrive (default 120)")
+    p.add_argument("--max-connections", type=int, default=512, help="open connections in all (default 512)")
+    p.add_argument("--max-client-connections", type=int, default=32,
+                   help="open connections per client address (default 32); past it the client's longest-waiting "
+                        "idle connection is closed")
+    p.add_argument("--keep-days", type=float, default=7.0,
+                   help="delete finished jobs older than this many days (default 7; 0 keeps them)")
+    p.add_argument("--keep-mb", type=float, default=2048.0,
+                   help="keep at most this many MB of finished jobs' files, deleting the oldest (default 2048; 0: no limit)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="also answer requests whose Host is NAME (repeatable; the bound address and loopback names always)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
+                   help="also accept POST/DELETE from pages of ORIGIN, e.g. https://tools.example (repeatable)")
     p.add_argument("--verbose", action="store_true", help="log every request and job")
     return p
 
 
 def settings_from_args(args):
     from .app import Settings
+    g = lambda name, default: getattr(args, name, default)  # noqa: E731
     return Settings(host=args.host, port=args.port, workers=args.workers, queue=args.queue, data=args.data,
                     job_timeout=args.job_timeout, max_upload_mb=args.max_upload_mb, max_seconds=args.max_seconds,
-                    verbose=bool(getattr(args, "verbose", False)))
+                    verbose=bool(g("verbose", False)), job_deadline=g("job_deadline", None),
+                    worker_stall_timeout=g("worker_stall_timeout", 20.0), header_timeout=g("header_timeout", 10.0),
+                    request_timeout=g("request_timeout", 120.0), max_connections=g("max_connections", 512),
+                    max_client_connections=g("max_client_connections", 32), keep_days=g("keep_days", 7.0),
+                    keep_mb=g("keep_mb", 2048.0), allow_hosts=tuple(g("allow_host", []) or ()),
+                    allow_origins=tuple(g("allow_origin", []) or ()))
 
 
 def run(args) -> None:

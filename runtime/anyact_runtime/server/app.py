@@ -10,11 +10,14 @@ See ``api.txt`` (``GET /api``) for the endpoints.
 from __future__ import annotations
 
 import fcntl
+import ipaddress
 import json
+import math
 import os
 import re
 import shutil
 import signal
+import socket
 import sys
 import threading
 import time
@@ -28,6 +31,7 @@ from urllib.parse import parse_qsl, urlsplit
 from . import validate as V
 from .jobs import STATUSES, JobStore, fsync_dir
 from .multipart import BodyReader, FieldRule, HttpError, boundary_of, parse_header_params, parse_multipart
+from .retention import Janitor
 from .worker import WorkerPool
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -53,20 +57,43 @@ class Settings:
     max_upload_mb: float = 50.0
     max_seconds: float = 60.0
     verbose: bool = False
+    header_timeout: float = 10.0        # a request head (line + headers) must arrive within this
+    request_timeout: float = 120.0      # the whole request (head + body) must arrive within this
+    max_connections: int = 512          # open connections in all
+    max_client_connections: int = 32    # open connections per client address
+    worker_stall_timeout: float = 20.0  # a worker silent this long is killed and replaced
+    job_deadline: float | None = None   # seconds from a job's first start, across attempts (2 x job_timeout)
+    keep_days: float = 7.0              # finished jobs older than this are deleted (0: kept forever)
+    keep_mb: float = 2048.0             # finished jobs' files beyond this total are deleted, oldest first (0: no limit)
+    allow_hosts: tuple = ()             # extra Host names served (besides the bound address and loopback)
+    allow_origins: tuple = ()           # extra origins allowed to POST/DELETE (besides the server's own)
 
     @property
     def max_upload_bytes(self) -> int:
         return int(self.max_upload_mb * 1024 * 1024)
 
+    @property
+    def deadline_s(self) -> float:
+        return float(self.job_deadline) if self.job_deadline else 2.0 * float(self.job_timeout)
+
     def check(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"--port must be in 0..65535, got {self.port}")
-        for name, lo in (("workers", 1), ("queue", 1)):
+        for name, lo in (("workers", 1), ("queue", 1), ("max_connections", 1), ("max_client_connections", 1)):
             if getattr(self, name) < lo:
-                raise ValueError(f"--{name} must be >= {lo}, got {getattr(self, name)}")
-        for name in ("job_timeout", "max_upload_mb", "max_seconds"):
+                raise ValueError(f"--{name.replace('_', '-')} must be >= {lo}, got {getattr(self, name)}")
+        for name in ("job_timeout", "max_upload_mb", "max_seconds", "header_timeout", "request_timeout",
+                     "worker_stall_timeout"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
+        if self.job_deadline is not None and not self.job_deadline > 0:
+            raise ValueError(f"--job-deadline must be > 0, got {self.job_deadline}")
+        for name in ("keep_days", "keep_mb"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        for o in self.allow_origins:
+            if _origin_key(o) is None:
+                raise ValueError(f"--allow-origin takes scheme://host[:port], got {o!r}")
 
 
 class ServerContext:
@@ -75,28 +102,131 @@ class ServerContext:
         self.started = time.time()
         self.validation = threading.BoundedSemaphore(VALIDATION_SLOTS)
         self.model_seconds = V.model_max_seconds()
+        self.model_min_seconds = V.model_min_seconds()
+        self.bound_host = settings.host
+        self.janitor = None
+
+
+# ----------------------------------------------------------------------------------------------
+# connections: deadlines, caps, eviction
+# ----------------------------------------------------------------------------------------------
+
+class _Conn:
+    """One accepted socket. ``phase``: "head" (waiting for a request line and headers, also
+    between keep-alive requests), "body" (reading a request body), "work" (answering).
+    ``deadline`` (monotonic) applies to the head and body phases; the reaper thread shuts a
+    connection's read side down when it passes, which wakes the blocked read at once (a byte
+    dripped every few seconds no longer keeps a connection alive)."""
+
+    __slots__ = ("sock", "ip", "accepted", "phase", "since", "deadline", "expired", "requests")
+
+    def __init__(self, sock, ip: str):
+        self.sock, self.ip = sock, ip
+        self.accepted = self.since = time.monotonic()
+        self.phase, self.deadline, self.expired, self.requests = "head", None, None, 0
+
+    def head(self, timeout: float) -> None:
+        self.phase, self.since = "head", time.monotonic()
+        self.deadline = self.since + timeout
+
+    def body(self, timeout: float) -> None:
+        """The request head arrived: the rest of the request must arrive ``timeout`` s after
+        its head began."""
+        self.phase, self.deadline = "body", self.since + timeout
+        self.requests += 1
+
+    def work(self) -> None:
+        self.phase, self.deadline = "work", None
+
+    def cut(self, why: str) -> None:
+        """Wake the blocked read: EOF for the handler, which then sees ``expired``."""
+        if self.expired is None:
+            self.expired = why
+        try:
+            self.sock.shutdown(socket.SHUT_RD if why == "timeout" else socket.SHUT_RDWR)
+        except OSError:
+            pass
 
 
 class AnyActHTTPServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
-    request_queue_size = 128
+    request_queue_size = 256
 
     def __init__(self, address, ctx: ServerContext):
         self.ctx = ctx
-        self._active = 0
-        self._active_lock = threading.Lock()
+        self._conns: dict = {}  # socket -> _Conn
+        self._conns_lock = threading.Lock()
+        self.evicted = 0
+        self.refused = 0
+        self.timed_out = 0
+        self._closing = threading.Event()
         super().__init__(address, Handler)
+        self._reaper = threading.Thread(target=self._reap, daemon=True, name="http-reaper")
+        self._reaper.start()
+
+    def conn_of(self, sock) -> _Conn | None:
+        with self._conns_lock:
+            return self._conns.get(sock)
+
+    def connection_counts(self) -> dict:
+        with self._conns_lock:
+            conns = list(self._conns.values())
+        phases = {"head": 0, "body": 0, "work": 0}
+        for c in conns:
+            phases[c.phase] = phases.get(c.phase, 0) + 1
+        return {"open": len(conns), **phases, "evicted": self.evicted, "refused": self.refused,
+                "timed_out": self.timed_out}
+
+    def _reap(self) -> None:
+        while not self._closing.wait(0.2):
+            now = time.monotonic()
+            with self._conns_lock:
+                late = [c for c in self._conns.values()
+                        if c.deadline is not None and c.phase in ("head", "body") and now > c.deadline
+                        and c.expired is None]
+            for c in late:
+                self.timed_out += 1
+                c.cut("timeout")
+
+    def server_close(self):
+        self._closing.set()
+        super().server_close()
 
     def process_request(self, request, client_address):
-        with self._active_lock:
-            busy = self._active >= MAX_CONNECTIONS
+        s = self.ctx.settings
+        ip = client_address[0] if client_address else "?"
+        conn = _Conn(request, ip)
+        victim = None
+        with self._conns_lock:
+            mine = [c for c in self._conns.values() if c.ip == ip and c.expired is None]
+            live = [c for c in self._conns.values() if c.expired is None]
+            pool = mine if len(mine) >= s.max_client_connections else (
+                live if len(live) >= s.max_connections else None)
+            busy = False
+            if pool is not None:
+                # favour the new connection over the one that has waited longest for its request
+                # head (a stalled or idle socket); if every connection is busy, refuse the new one
+                idle = [c for c in pool if c.phase == "head"]
+                if idle:
+                    victim = min(idle, key=lambda c: c.since)
+                    victim.expired = "evicted"
+                    del self._conns[victim.sock]
+                else:
+                    busy = True
             if not busy:
-                self._active += 1
+                self._conns[request] = conn
+        if victim is not None:
+            self.evicted += 1
+            victim.cut("evicted")
         if busy:
+            self.refused += 1
+            which = ("from your address (--max-client-connections)" if pool is mine
+                     else "(--max-connections)")
             try:
-                body = json.dumps({"error": "the server is busy (too many open connections); retry shortly",
-                                   "status": 503}).encode()
+                request.settimeout(1.0)
+                body = json.dumps({"error": f"the server is busy: too many open connections {which}; "
+                                            f"retry shortly", "status": 503}).encode()
                 request.sendall(b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
                                 b"Retry-After: 1\r\nConnection: close\r\nContent-Length: "
                                 + str(len(body)).encode() + b"\r\n\r\n" + body)
@@ -104,32 +234,175 @@ class AnyActHTTPServer(ThreadingHTTPServer):
                 pass
             self.shutdown_request(request)
             return
-        super().process_request(request, client_address)
+        try:
+            super().process_request(request, client_address)
+        except Exception:
+            with self._conns_lock:
+                self._conns.pop(request, None)
+            raise
 
     def process_request_thread(self, request, client_address):
         try:
             super().process_request_thread(request, client_address)
         finally:
-            with self._active_lock:
-                self._active -= 1
+            with self._conns_lock:
+                self._conns.pop(request, None)
+
+    def handle_error(self, request, client_address):
+        c = self.conn_of(request)
+        if c is not None and c.expired:
+            return  # an evicted or timed-out socket: nothing to report
+        super().handle_error(request, client_address)
+
+
+def retry_after_seconds(store: JobStore, workers: int, queue_limit: int, now: float | None = None) -> int:
+    """Seconds until a queue slot is expected to free (what a client turned away with 429 should
+    wait): the measured mean run time of recent jobs, less what the running jobs have already run,
+    for the first slot; each further slot (when more jobs are queued than the limit) adds one run
+    time shared by the workers. Clamped to [1, 300]."""
+    now = time.time() if now is None else now
+    mean = store.mean_run_seconds() or 2.0
+    running = store.running_started()
+    queued = store.count("queued")
+    need = max(1, queued - queue_limit + 1)
+    if running:
+        first = min(max(0.5, mean - (now - t)) for t in running)
+    else:
+        first = 0.5  # nothing running: a worker is about to claim a job
+    eta = first + (need - 1) * mean / max(1, workers)
+    return int(max(1, min(300, math.ceil(eta))))
 
 
 def _retry_after(ctx: ServerContext) -> int:
-    mean = ctx.store.mean_run_seconds() or 2.0
-    queued = ctx.store.count("queued")
-    return int(max(1, min(300, round(queued * mean / max(1, ctx.settings.workers)))))
+    return retry_after_seconds(ctx.store, ctx.settings.workers, ctx.settings.queue)
+
+
+# ----------------------------------------------------------------------------------------------
+# Host and Origin
+# ----------------------------------------------------------------------------------------------
+
+LOOPBACK_NAMES = ("localhost", "localhost.localdomain", "ip6-localhost", "ip6-loopback")
+
+
+def _split_host(value: str) -> tuple[str, str | None] | None:
+    """``'example.org:8765'`` -> ``('example.org', '8765')``; ``'[::1]:80'`` -> ``('::1', '80')``;
+    None when malformed."""
+    v = value.strip()
+    if not v or any(c in v for c in " \t/\\@?#"):
+        return None
+    if v.startswith("["):
+        end = v.find("]")
+        if end < 0:
+            return None
+        name, rest = v[1:end], v[end + 1:]
+        if rest and not (rest.startswith(":") and rest[1:].isdigit()):
+            return None
+        return name.lower(), (rest[1:] or None)
+    if v.count(":") == 1:
+        name, port = v.split(":")
+        if not port.isdigit():
+            return None
+        return name.lower().rstrip("."), port
+    if ":" in v:
+        return v.lower(), None  # a bare IPv6 literal
+    return v.lower().rstrip("."), None
+
+
+def _ip(name: str):
+    try:
+        return ipaddress.ip_address(name)
+    except ValueError:
+        return None
+
+
+def host_allowed(name: str, bound: str, allow: tuple = ()) -> bool:
+    """A Host name this server answers to: a loopback name, the bound address, one of
+    ``--allow-host``, or an IP literal that can reach the bound address (any IP when bound to
+    0.0.0.0 / ::). A DNS name that is none of these is what a DNS-rebinding page sends."""
+    name = name.lower()
+    if name in LOOPBACK_NAMES or name.endswith(".localhost"):
+        return True
+    if name in {a.lower() for a in allow} or name == bound.lower():
+        return True
+    ip, bip = _ip(name), _ip(bound)
+    if ip is None:
+        return False
+    if ip.is_loopback:
+        return True
+    if bip is not None and bip.is_unspecified:
+        return True
+    return bip is not None and ip == bip
+
+
+def _origin_key(origin: str) -> tuple[str, str, str] | None:
+    try:
+        u = urlsplit(origin.strip())
+    except ValueError:
+        return None
+    if u.scheme not in ("http", "https") or not u.netloc or u.path not in ("", "/") or u.query or "@" in u.netloc:
+        return None
+    hp = _split_host(u.netloc)
+    if hp is None:
+        return None
+    port = hp[1] or ("443" if u.scheme == "https" else "80")
+    return u.scheme, hp[0], port
 
 
 class Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
     default_request_version = "HTTP/1.0"  # so even an unparseable request gets a status line
     server_version = "anyact/" + VERSION
-    timeout = 60  # seconds a read may stall before the request is dropped
+    timeout = 60  # seconds a single read may stall (the request deadlines are shorter; see _Conn)
 
     # --- plumbing -------------------------------------------------------------------------
     @property
     def ctx(self) -> ServerContext:
         return self.server.ctx
+
+    def setup(self):
+        s = self.server.ctx.settings
+        self.timeout = min(60.0, s.request_timeout + 1.0)
+        self._conn = self.server.conn_of(self.request) or _Conn(self.request, "?")
+        super().setup()
+
+    def handle_one_request(self):
+        """One request, with the head under ``--header-timeout`` and the whole request under
+        ``--request-timeout`` (the reaper cuts the read side when a deadline passes)."""
+        c = self._conn
+        self._body = None
+        c.head(self.ctx.settings.header_timeout)
+        try:
+            super().handle_one_request()
+        except OSError:  # reset by the peer, or cut (evicted / timed out) while answering
+            self.close_connection = True
+        if c.expired:
+            self.close_connection = True
+
+    def parse_request(self):
+        c = self._conn
+        if c.expired:  # the head was cut: what arrived is partial, do not act on it
+            self._head_expired()
+            return False
+        ok = super().parse_request()
+        if c.expired:
+            self._head_expired()
+            return False
+        if ok:
+            c.body(self.ctx.settings.request_timeout)
+        return ok
+
+    def _head_expired(self) -> None:
+        self.close_connection = True
+        if self._conn.expired == "timeout":
+            s = self.ctx.settings
+            self.requestline = str(getattr(self, "raw_requestline", b""), "iso-8859-1").rstrip("\r\n")[:200]
+            self.command = getattr(self, "command", None) or "GET"
+            self.request_version = "HTTP/1.1"
+            try:
+                self._send_json(408, {"error": f"the request head did not arrive within the server's "
+                                               f"{s.header_timeout:g} s (--header-timeout)", "status": 408})
+            except OSError:
+                pass
 
     def log_message(self, format, *args):
         if self.ctx.settings.verbose:
@@ -217,6 +490,7 @@ class Handler(BaseHTTPRequestHandler):
             except ValueError:
                 raise HttpError(400, "malformed request target") from None
             path = parts.path
+            self._check_headers(method)
             route, allowed = self._route(path)
             if route is None:
                 raise HttpError(404, f"no such endpoint {path[:100]!r}; GET /api describes the API")
@@ -234,6 +508,8 @@ class Handler(BaseHTTPRequestHandler):
             kind, arg = route
             if method == "POST" and kind in ("jobs", "probe"):
                 body = self._body = self._body_reader()
+            else:
+                self._conn.work()
             getattr(self, "h_" + kind)(arg, dict(query), body)
         except HttpError as e:
             if body is None and self._has_body():
@@ -241,9 +517,9 @@ class Handler(BaseHTTPRequestHandler):
                 te = (self.headers.get("Transfer-Encoding") or "").strip().lower()
                 cl = (self.headers.get("Content-Length") or "").strip()
                 if te == "chunked":
-                    body = BodyReader(self.rfile, None, True, 1 << 62, "")
-                elif cl.isdigit() and len(cl) <= 18:
-                    body = BodyReader(self.rfile, int(cl), False, 1 << 62, "")
+                    body = BodyReader(self.rfile, None, True, 1 << 62, "", self._expired)
+                elif cl.isdigit() and len(cl) <= 18 and len(self.headers.get_all("Content-Length") or ()) == 1:
+                    body = BodyReader(self.rfile, int(cl), False, 1 << 62, "", self._expired)
             if body is not None and not body.complete:
                 self.close_connection = True
             self._error(e)
@@ -263,11 +539,52 @@ class Handler(BaseHTTPRequestHandler):
                 pass
 
     def _drain(self, body: BodyReader) -> None:
+        if self._conn.expired:
+            return
         try:
             self.connection.settimeout(2.0)
             body.drain(16 * 1024 * 1024)
         except OSError:
             pass
+
+    def _expired(self) -> str | None:
+        """Why the connection was cut ("timeout" / "evicted"), None while it is not."""
+        return self._conn.expired
+
+    def _check_headers(self, method: str) -> None:
+        """Refuse ambiguous framing, a Host this server does not answer to (DNS rebinding) and a
+        state-changing request from another site's page (cross-site request forgery)."""
+        for name in ("Content-Length", "Transfer-Encoding", "Host"):
+            vals = self.headers.get_all(name) or []
+            if len(vals) > 1:
+                self.close_connection = True
+                raise HttpError(400, f"the request has {len(vals)} {name} headers; send exactly one")
+        s, ctx = self.ctx.settings, self.ctx
+        host = self.headers.get("Host")
+        if host is None:
+            if self.request_version != "HTTP/1.0":
+                raise HttpError(400, "the Host header is missing (HTTP/1.1 requires it)")
+        else:
+            hp = _split_host(host)
+            if hp is None:
+                raise HttpError(400, f"malformed Host header {host[:80]!r}")
+            if not host_allowed(hp[0], ctx.bound_host, tuple(s.allow_hosts)):
+                raise HttpError(421, f"this server does not answer to Host {host[:80]!r}: it serves "
+                                     f"{ctx.bound_host} and loopback names (add a name with --allow-host)")
+        if method in ("GET", "HEAD", "OPTIONS"):
+            return
+        origin = self.headers.get("Origin")
+        if origin is None:
+            return  # not a browser page's request (curl, scripts); browsers send Origin on POST/DELETE
+        key = _origin_key(origin)
+        own = None
+        if host is not None and _split_host(host) is not None:
+            h, port = _split_host(host)
+            own = ("http", h, port or "80")
+        allowed = {_origin_key(o) for o in s.allow_origins}
+        if key is None or (key != own and key not in allowed):
+            raise HttpError(403, f"cross-origin request refused: Origin {origin[:80]!r} is not this server's "
+                                 f"own page (allow another origin with --allow-origin)", "Origin")
 
     def _route(self, path: str):
         if path == "/":
@@ -309,7 +626,7 @@ class Handler(BaseHTTPRequestHandler):
             if cl is not None:
                 self.close_connection = True
                 raise HttpError(400, "give either Content-Length or Transfer-Encoding: chunked, not both")
-            return BodyReader(self.rfile, None, True, limit, limit_text)
+            return BodyReader(self.rfile, None, True, limit, limit_text, self._expired, s.request_timeout)
         if cl is None:
             self.close_connection = True
             raise HttpError(411, "Content-Length is required (or Transfer-Encoding: chunked)")
@@ -320,7 +637,7 @@ class Handler(BaseHTTPRequestHandler):
         if n > limit:
             self.close_connection = True
             raise HttpError(413, f"the upload ({n} bytes) is larger than the server's limit of {limit_text}")
-        return BodyReader(self.rfile, n, False, limit, limit_text)
+        return BodyReader(self.rfile, n, False, limit, limit_text, self._expired, s.request_timeout)
 
     def _content_type(self) -> tuple[str, str]:
         raw = self.headers.get("Content-Type")
@@ -346,7 +663,6 @@ class Handler(BaseHTTPRequestHandler):
     def h_health(self, arg, query, body):
         ctx = self.ctx
         workers = ctx.store.workers()
-        ready = sum(1 for w in workers if w["state"] in ("idle", "busy"))
         notes = {}
         for w in workers:
             try:
@@ -354,19 +670,48 @@ class Handler(BaseHTTPRequestHandler):
             except ValueError:
                 pass
         counts = ctx.store.counts()
-        status = "ok" if ready > 0 else "starting"
+        now = time.time()
+        pool = ctx.pool
+        stale_s = pool.stale_s if pool is not None else 10.0
+        problems = []
+        for w in workers:
+            age = now - float(w["heartbeat"] or 0)
+            w["heartbeat_age_s"] = round(age, 1)
+            w["stalled"] = age > stale_s
+            if w["stalled"]:
+                problems.append(f"worker {w['id']}: no heartbeat for {age:.1f} s")
+        ready = sum(1 for w in workers if w["state"] in ("idle", "busy") and not w["stalled"])
+        configured = ctx.settings.workers
+        if pool is not None and ready >= configured:
+            pool.ever_ready = True
+        if ready >= configured:
+            status = "ok"
+        elif pool is not None and pool.ever_ready:
+            status = "degraded"
+            problems.append(f"{ready} of {configured} worker(s) ready")
+        else:
+            status = "starting"
+        s = ctx.settings
         self._send_json(200, {
             "status": status, "version": VERSION, "pid": os.getpid(),
-            "uptime_s": round(time.time() - ctx.started, 1),
-            "workers": {"configured": ctx.settings.workers, "ready": ready,
-                        "restarts": ctx.pool.restarts if ctx.pool else 0,
+            "uptime_s": round(now - ctx.started, 1), "problems": problems,
+            "workers": {"configured": configured, "ready": ready,
+                        "restarts": pool.restarts if pool else 0, "stall_kills": pool.stall_kills if pool else 0,
                         "list": [{"id": w["id"], "pid": w["pid"], "state": w["state"], "job": w["job"],
-                                  "jobs_done": w["jobs_done"]} for w in workers],
+                                  "jobs_done": w["jobs_done"], "heartbeat_age_s": w["heartbeat_age_s"],
+                                  "stalled": w["stalled"]} for w in workers],
                         "models": notes},
-            "queue": {**counts, "max_queued": ctx.settings.queue},
-            "limits": {"max_upload_mb": ctx.settings.max_upload_mb, "max_video_seconds": ctx.settings.max_seconds,
-                       "job_timeout_s": ctx.settings.job_timeout, "model_max_seconds": ctx.model_seconds,
-                       "max_text_bytes": V.MAX_TEXT_BYTES},
+            "queue": {**counts, "max_queued": s.queue, "retry_after_s": _retry_after(ctx)},
+            "connections": self.server.connection_counts(),
+            "retention": ctx.janitor.summary() if ctx.janitor is not None else None,
+            "limits": {"max_upload_mb": s.max_upload_mb, "max_video_seconds": s.max_seconds,
+                       "job_timeout_s": s.job_timeout, "job_deadline_s": s.deadline_s,
+                       "model_max_seconds": ctx.model_seconds, "model_min_seconds": ctx.model_min_seconds,
+                       "max_text_bytes": V.MAX_TEXT_BYTES, "header_timeout_s": s.header_timeout,
+                       "request_timeout_s": s.request_timeout, "max_connections": s.max_connections,
+                       "max_client_connections": s.max_client_connections,
+                       "worker_stall_timeout_s": s.worker_stall_timeout, "keep_days": s.keep_days,
+                       "keep_mb": s.keep_mb},
         })
 
     def h_jobs(self, arg, query, body):
@@ -395,8 +740,23 @@ class Handler(BaseHTTPRequestHandler):
 
     def h_job(self, job_id, query, body):
         if self.command == "DELETE":
-            return self.h_cancel(job_id, query, body)
+            return self.h_delete(job_id, query, body)
         self._send_json(200, job_view(self._job(job_id)))
+
+    def h_delete(self, job_id, query, body):
+        """DELETE /jobs/{id}: cancel a queued or running job; delete a finished one (its row and
+        files)."""
+        row = self._job(job_id)
+        if row["status"] not in ("queued", "running"):
+            if not self.ctx.store.delete_finished(job_id):
+                row = self._job(job_id)  # it changed meanwhile
+                raise HttpError(409, f"job {job_id} is {row['status']}: it cannot be deleted now")
+            shutil.rmtree(self.ctx.data / "jobs" / job_id, ignore_errors=True)
+            if self.ctx.janitor is not None:
+                self.ctx.janitor.forget(job_id)
+            self._send_json(200, {"id": job_id, "status": "deleted", "was": row["status"]})
+            return
+        self.h_cancel(job_id, query, body)
 
     def h_cancel(self, job_id, query, body):
         row = self._job(job_id)
@@ -405,7 +765,8 @@ class Handler(BaseHTTPRequestHandler):
             raise HttpError(404, f"no job {job_id!r} on this server")
         before, after = out
         if after != "cancelled" or before == "cancelled":
-            raise HttpError(409, f"job {job_id} is already {before}: nothing to cancel")
+            raise HttpError(409, f"job {job_id} is already {before}: nothing to cancel (DELETE /jobs/{job_id} "
+                                 f"deletes it)")
         self._send_json(200, job_view(self.ctx.store.get(job_id) or row))
 
     def h_download(self, arg, query, body):
@@ -480,6 +841,7 @@ class Handler(BaseHTTPRequestHandler):
         try:
             parts = parse_multipart(body, boundary_of(raw), {"video": FieldRule(True, body.limit, "upload")},
                                     tmp, V.check_filename)
+            self._conn.work()
             part = parts.get("video")
             if part is None or part.size == 0:
                 raise HttpError(400, "POST /probe needs a non-empty 'video' file", "video")
@@ -532,8 +894,9 @@ class Handler(BaseHTTPRequestHandler):
         tmp = self._tmpdir()
         try:
             if ctype == "application/json":
-                obj = V.parse_json(body.read_all(V.MAX_OPTIONS_BYTES + V.MAX_TEXT_BYTES * 8, "the JSON body"),
-                                   "the JSON body")
+                raw_json = body.read_all(V.MAX_OPTIONS_BYTES + V.MAX_TEXT_BYTES * 8, "the JSON body")
+                self._conn.work()
+                obj = V.parse_json(raw_json, "the JSON body", field="")
                 if not isinstance(obj, dict):
                     raise HttpError(400, f"the JSON body must be an object {{\"text\": ..., \"options\": {{...}}}}, "
                                          f"got {type(obj).__name__}")
@@ -551,6 +914,7 @@ class Handler(BaseHTTPRequestHandler):
                          "text": FieldRule(False, V.MAX_TEXT_BYTES),
                          "options": FieldRule(False, V.MAX_OPTIONS_BYTES)}
                 parts = parse_multipart(body, boundary_of(raw), rules, tmp, V.check_filename)
+                self._conn.work()
                 # an empty file input (no file chosen) arrives as filename="" and no bytes
                 for name in ("video", "cue"):
                     p = parts.get(name)
@@ -582,7 +946,7 @@ class Handler(BaseHTTPRequestHandler):
     def _validate(self, parts: dict, text_raw, options_obj, tmp: Path) -> dict:
         ctx = self.ctx
         text = V.check_text(text_raw)
-        options = V.check_options(options_obj, ctx.model_seconds)
+        options = V.check_options(options_obj, ctx.model_seconds, ctx.model_min_seconds)
         inputs: dict = {}
         video, cue = parts.get("video"), parts.get("cue")
         if video is not None and cue is not None:
@@ -724,16 +1088,21 @@ def serve(settings: Settings, ready: threading.Event | None = None, stop: thread
         lock.close()
         raise RuntimeError(f"cannot listen on {settings.host}:{settings.port}: {e.strerror or e}") from None
     pool = WorkerPool(data, settings.workers, store, job_timeout=settings.job_timeout,
-                      max_seconds=settings.max_seconds, verbose=settings.verbose)
+                      max_seconds=settings.max_seconds, verbose=settings.verbose,
+                      stall_timeout=settings.worker_stall_timeout, job_deadline=settings.deadline_s)
     ctx.pool = pool
     pool.start()
+    janitor = Janitor(data, store, keep_days=settings.keep_days, keep_mb=settings.keep_mb)
+    ctx.janitor = janitor
+    janitor.start()
     host, port = httpd.server_address[:2]
     url = f"http://{host}:{port}/"
     (data / "server.json").write_text(json.dumps({**asdict(settings), "url": url, "host": host, "port": port,
                                                   "pid": os.getpid()}))
     print(f"anyact serve: listening on {url} (data {data}, {settings.workers} worker(s), "
           f"requeued {recovered['requeued']} job(s))", flush=True)
-    if host not in ("127.0.0.1", "localhost", "::1"):
+    hip = _ip(str(host))
+    if not (str(host) in LOOPBACK_NAMES or (hip is not None and hip.is_loopback)):
         print("anyact serve: WARNING: listening beyond loopback; the server has no authentication", flush=True)
     stop = stop or threading.Event()
     installed = []
@@ -751,6 +1120,7 @@ def serve(settings: Settings, ready: threading.Event | None = None, stop: thread
         print("anyact serve: stopping", flush=True)
         httpd.shutdown()
         httpd.server_close()
+        janitor.stop()
         pool.stop()
         try:
             (data / "server.json").unlink()

@@ -39,6 +39,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     finished REAL,
     updated REAL,
     attempts INTEGER NOT NULL DEFAULT 0,
+    first_started REAL,
     worker TEXT,
     lease_until REAL,
     timings TEXT,
@@ -100,6 +101,10 @@ class JobStore:
         store = cls(path)
         with store._lock:
             store.db.executescript(SCHEMA)
+            cols = {r[1] for r in store.db.execute("PRAGMA table_info(jobs)").fetchall()}
+            if "first_started" not in cols:  # a database from before the job deadline
+                store.db.execute("ALTER TABLE jobs ADD COLUMN first_started REAL")
+                store.db.execute("UPDATE jobs SET first_started=started WHERE started IS NOT NULL")
         return store
 
     def close(self) -> None:
@@ -182,9 +187,9 @@ class JobStore:
             t = _now()
             row = db.execute(
                 "UPDATE jobs SET status='running', stage='starting', progress=0, worker=?, "
-                "attempts=attempts+1, started=?, updated=?, lease_until=? "
-                "WHERE seq=(SELECT seq FROM jobs WHERE status='queued' ORDER BY seq LIMIT 1) "
-                "RETURNING *", (worker, t, t, t + lease_s)).fetchone()
+                "attempts=attempts+1, started=?, first_started=COALESCE(first_started, ?), updated=?, "
+                "lease_until=? WHERE seq=(SELECT seq FROM jobs WHERE status='queued' ORDER BY seq LIMIT 1) "
+                "RETURNING *", (worker, t, t, t, t + lease_s)).fetchone()
             if row is not None:
                 db.execute("UPDATE workers SET job=?, state='busy', heartbeat=? WHERE id=?", (row["id"], t, worker))
             return dict(row) if row is not None else None
@@ -244,7 +249,8 @@ class JobStore:
         """Graceful shutdown: hand a running job back to the queue (the attempt does not count)."""
         def fn(db):
             cur = db.execute("UPDATE jobs SET status='queued', stage='queued', progress=0, worker=NULL, "
-                             "lease_until=NULL, attempts=attempts-1, updated=? WHERE id=? AND status='running' "
+                             "lease_until=NULL, attempts=attempts-1, updated=?, first_started=CASE WHEN "
+                             "attempts=1 THEN NULL ELSE first_started END WHERE id=? AND status='running' "
                              "AND worker=? AND attempts=?", (_now(), job_id, worker, attempt))
             return cur.rowcount == 1
         return self._tx(fn)
@@ -284,24 +290,62 @@ class JobStore:
         """At server start (the data directory is locked, so no worker of ours is alive)."""
         def fn(db):
             out = self._requeue(db, "1=1", (), "the server stopped while it ran", max_attempts)
+            # the job deadline counts from a job's first start in this server's run (downtime is
+            # not the job's fault); the attempts still count
+            db.execute("UPDATE jobs SET first_started=NULL WHERE status='queued'")
             db.execute("DELETE FROM workers")
             return out
         return self._tx(fn)
 
-    def time_out(self, timeout_s: float) -> list[tuple[str, str]]:
-        """Fail running jobs started more than ``timeout_s`` ago; returns (job, worker) pairs."""
-        if not self._query("SELECT 1 FROM jobs WHERE status='running' AND started < ? LIMIT 1",
-                           (_now() - timeout_s,)):
+    def time_out(self, timeout_s: float, deadline_s: float | None = None) -> list[tuple[str, str]]:
+        """Fail running jobs whose attempt started more than ``timeout_s`` ago, and running or
+        re-queued jobs first started more than ``deadline_s`` ago (the deadline across attempts);
+        returns the (job, worker) pairs of the running ones (their workers must be stopped)."""
+        deadline_s = float(deadline_s) if deadline_s else float("inf")
+        t0 = _now()
+        if not self._query("SELECT 1 FROM jobs WHERE (status='running' AND started < ?) OR "
+                           "(status IN ('running', 'queued') AND first_started < ?) LIMIT 1",
+                           (t0 - timeout_s, t0 - deadline_s)):
             return []
+
         def fn(db):
             t = _now()
-            rows = db.execute("SELECT id, worker FROM jobs WHERE status='running' AND started < ?",
-                              (t - timeout_s,)).fetchall()
+            rows = db.execute("SELECT id, worker, status, attempts, started, first_started FROM jobs WHERE "
+                              "(status='running' AND started < ?) OR "
+                              "(status IN ('running', 'queued') AND first_started < ?)",
+                              (t - timeout_s, t - deadline_s)).fetchall()
+            out = []
             for r in rows:
-                db.execute("UPDATE jobs SET status='failed', message=?, finished=?, updated=?, lease_until=NULL "
-                           "WHERE id=?", (f"timeout: the job ran longer than the server's job timeout "
-                                          f"({timeout_s:g} s) and was stopped", t, t, r["id"]))
-            return [(r["id"], r["worker"]) for r in rows]
+                if r["status"] == "running" and r["started"] < t - timeout_s:
+                    msg = (f"timeout: the job ran longer than the server's job timeout ({timeout_s:g} s, "
+                           f"--job-timeout) and was stopped")
+                else:
+                    msg = (f"timeout: the job did not finish within the server's job deadline ({deadline_s:g} s "
+                           f"from its first start, --job-deadline) after {r['attempts']} attempt(s); it is not "
+                           f"retried again")
+                db.execute("UPDATE jobs SET status='failed', stage='failed', message=?, finished=?, updated=?, "
+                           "lease_until=NULL WHERE id=?", (msg, t, t, r["id"]))
+                if r["status"] == "running":
+                    out.append((r["id"], r["worker"]))
+            return out
+        return self._tx(fn)
+
+    def running_started(self) -> list[float]:
+        return [float(r[0]) for r in self._query("SELECT started FROM jobs WHERE status='running' "
+                                                 "AND started IS NOT NULL")]
+
+    # --- retention ------------------------------------------------------------------------
+    def finished_oldest_first(self) -> list[tuple[str, float | None]]:
+        return [(r[0], r[1]) for r in self._query(
+            "SELECT id, COALESCE(finished, updated, created) FROM jobs WHERE status IN ('done', 'failed', "
+            "'cancelled') ORDER BY COALESCE(finished, updated, created), seq")]
+
+    def delete_finished(self, job_id: str) -> bool:
+        """Delete a finished job's row (True), or nothing if it is unknown or not finished."""
+        def fn(db):
+            cur = db.execute("DELETE FROM jobs WHERE id=? AND status IN ('done', 'failed', 'cancelled')",
+                             (job_id,))
+            return cur.rowcount == 1
         return self._tx(fn)
 
     def cancel(self, job_id: str) -> tuple[str, str] | None:
@@ -328,6 +372,11 @@ class JobStore:
                             "ON CONFLICT(id) DO UPDATE SET state=excluded.state, heartbeat=excluded.heartbeat, "
                             "message=COALESCE(excluded.message, workers.message)",
                             (worker, pid, state, t, t, message))
+
+    def worker_beat(self, worker: str) -> None:
+        """The worker process is alive and running (its own thread, busy or idle)."""
+        with self._lock, self._lazy():
+            self.db.execute("UPDATE workers SET heartbeat=? WHERE id=?", (_now(), worker))
 
     def workers(self) -> list[dict]:
         return [dict(r) for r in self._query("SELECT * FROM workers ORDER BY id")]

@@ -108,9 +108,13 @@ class BodyReader:
     """Reads a request body of a declared ``Content-Length`` or ``Transfer-Encoding: chunked``,
     never more than ``limit`` bytes (413 while reading past it)."""
 
-    def __init__(self, rfile: BinaryIO, length: int | None, chunked: bool, limit: int, limit_text: str):
+    def __init__(self, rfile: BinaryIO, length: int | None, chunked: bool, limit: int, limit_text: str,
+                 expired: Callable[[], str | None] | None = None, deadline_s: float | None = None):
         self.rfile, self.length, self.chunked, self.limit, self.limit_text = rfile, length, chunked, limit, limit_text
-        self.received = 0
+        self.expired = expired or (lambda: None)
+        self.deadline_s = deadline_s
+        self.received = 0   # body bytes received (chunk framing not counted)
+        self._wire = 0      # bytes read off the connection
         self._chunk_left = 0
         self._eof = False
 
@@ -118,21 +122,53 @@ class BodyReader:
     def complete(self) -> bool:
         return self._eof or (not self.chunked and self.length is not None and self.received >= self.length)
 
+    def _timeout_error(self) -> HttpError:
+        of = f" of the {self.length} announced by Content-Length" if self.length is not None else ""
+        if self.expired() == "timeout" and self.deadline_s is not None:
+            why = f"did not arrive within the server's {self.deadline_s:g} s request deadline (--request-timeout)"
+        else:
+            why = "stopped arriving (timed out)"
+        return HttpError(408, f"the request body {why}: {self.received} bytes{of} received")
+
     def _raw(self, n: int) -> bytes:
+        """At most ``n`` bytes, whatever has arrived (one read: the count stays exact when the
+        connection stalls or is cut)."""
         try:
-            data = self.rfile.read(n) if n > 0 else b""
+            if n <= 0:
+                return b""
+            read1 = getattr(self.rfile, "read1", None)
+            data = read1(n) if read1 is not None else self.rfile.read(n)
         except socket.timeout:
-            raise HttpError(408, f"the request body stopped arriving (timed out after "
-                                 f"{self.received} bytes)") from None
+            raise self._timeout_error() from None
         except (ConnectionError, OSError) as e:
+            if self.expired():
+                raise self._timeout_error() from None
             raise HttpError(400, f"the connection failed while reading the request body: {e}") from None
+        if not data and self.expired():
+            raise self._timeout_error()
+        self._wire += len(data)
         return data
+
+    def _raw_exact(self, n: int) -> bytes:
+        out = b""
+        while len(out) < n:
+            data = self._raw(n - len(out))
+            if not data:
+                break
+            out += data
+        return out
 
     def _readline(self) -> bytes:
         try:
             line = self.rfile.readline(1024)
         except socket.timeout:
-            raise HttpError(408, "the request body stopped arriving (timed out in a chunk header)") from None
+            raise self._timeout_error() from None
+        except (ConnectionError, OSError) as e:
+            if self.expired():
+                raise self._timeout_error() from None
+            raise HttpError(400, f"the connection failed while reading the request body: {e}") from None
+        if not line.endswith(b"\n") and self.expired():
+            raise self._timeout_error()
         return line
 
     def read(self, n: int = CHUNK) -> bytes:
@@ -178,7 +214,7 @@ class BodyReader:
         self._chunk_left -= len(data)
         self.received += len(data)
         if self._chunk_left == 0:
-            crlf = self._raw(2)
+            crlf = self._raw_exact(2)
             if crlf != b"\r\n":
                 raise HttpError(400, "malformed chunked request body: a chunk is not followed by CRLF")
         return data

@@ -22,7 +22,7 @@ SEED_MAX = 2**63 - 1
 
 OPTION_DOC = {
     "seed": "integer >= 0 (default 0): same inputs + seed -> byte-identical BVH",
-    "seconds": "number in (0, max] (text-only jobs; default: estimated from the text)",
+    "seconds": "number in [min, max] (text-only jobs; min = one token, 0.2 s; default: estimated from the text)",
     "cond_scale": "number in [0, 50], text guidance scale (default 4)",
     "cue_scale": "number in [0, 50], cue guidance scale (default 2)",
     "jump_height": "number in [0, 10], edit: jump height factor (1 = unchanged)",
@@ -48,8 +48,55 @@ def _no_dupes(pairs):
     return out
 
 
-def parse_json(raw: bytes | str, what: str) -> Any:
-    """Strict JSON: UTF-8, no NaN/Infinity, no duplicate keys, bounded nesting and numbers."""
+def _has_surrogate(text: str) -> int | None:
+    """Index of the first lone UTF-16 surrogate (what a JSON ``\\ud800`` escape without its pair
+    decodes to: not Unicode text), None if there is none."""
+    try:
+        text.encode("utf-8")
+        return None
+    except UnicodeEncodeError as e:
+        return e.start
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def find_surrogate(obj: Any, path: str) -> tuple[str, int] | None:
+    """The field (``text``, ``options.path``, ``keypoints.points``...) of the first string, or
+    key, holding a lone surrogate, and the character's position."""
+    stack = [(obj, path)]
+    while stack:
+        v, where = stack.pop()
+        if isinstance(v, str):
+            i = _has_surrogate(v)
+            if i is not None:
+                return where or "the JSON body", i
+        elif isinstance(v, dict):
+            for k, x in reversed(list(v.items())):
+                i = _has_surrogate(k)
+                if i is not None:
+                    return _join(where, ascii(k)[1:-1]), i
+                stack.append((x, _join(where, k)))
+        elif isinstance(v, list):
+            stack.extend((x, f"{where}[{j}]") for j, x in reversed(list(enumerate(v))))
+    return None
+
+
+def parse_json(raw: bytes | str, what: str, field: str | None = None) -> Any:
+    """Strict JSON: UTF-8, no NaN/Infinity, no duplicate keys, bounded nesting and numbers, and
+    valid Unicode in every string (a lone ``\\ud800`` escape is refused naming its field;
+    ``field`` is the prefix of those names, ``what`` by default, "" for a JSON request body)."""
+    obj = _parse_json(raw, what)
+    bad = find_surrogate(obj, what if field is None else field)
+    if bad is not None:
+        where, i = bad
+        raise HttpError(400, f"{where} contains a lone UTF-16 surrogate (a \\uD800-\\uDFFF escape without its "
+                             f"pair, at character {i}): JSON strings must be valid Unicode text", where)
+    return obj
+
+
+def _parse_json(raw: bytes | str, what: str) -> Any:
     if isinstance(raw, bytes):
         try:
             raw = raw.decode("utf-8-sig")
@@ -122,8 +169,9 @@ def _int(v: Any, where: str, lo: int, hi: int) -> int:
     return int(v)
 
 
-def check_options(obj: Any, max_seconds: float | None) -> dict:
-    """The ``options`` object -> a clean dict (nulls dropped)."""
+def check_options(obj: Any, max_seconds: float | None, min_seconds: float | None = None) -> dict:
+    """The ``options`` object -> a clean dict (nulls dropped). ``seconds`` below the model's
+    shortest motion (``min_seconds``, one token) is refused rather than rounded up."""
     if obj is None:
         return {}
     if not isinstance(obj, dict):
@@ -141,6 +189,9 @@ def check_options(obj: Any, max_seconds: float | None) -> dict:
             out[k] = _int(v, where, 0, SEED_MAX)
         elif k == "seconds":
             out[k] = _num(v, where, 0.0, max_seconds if max_seconds else 3600.0, lo_open=True)
+            if min_seconds and out[k] < min_seconds - 1e-9:
+                raise HttpError(400, f"{where} must be at least {min_seconds:g} (the model's shortest motion, "
+                                     f"one token), got {_desc(v)}", where)
         elif k in ("cond_scale", "cue_scale"):
             out[k] = _num(v, where, 0.0, 50.0)
         elif k == "jump_height":
@@ -187,6 +238,10 @@ def check_text(raw: bytes | str | None) -> str | None:
             raise HttpError(400, f"text is not UTF-8 (invalid byte at position {e.start})", "text") from None
     if not isinstance(raw, str):
         raise HttpError(400, f"text must be a string, got {type(raw).__name__}", "text")
+    i = _has_surrogate(raw)
+    if i is not None:
+        raise HttpError(400, f"text contains a lone UTF-16 surrogate at character {i}: give valid Unicode text",
+                        "text")
     if len(raw.encode("utf-8")) > MAX_TEXT_BYTES:
         raise HttpError(400, f"text is too long (at most {MAX_TEXT_BYTES} bytes); the prompt is one sentence", "text")
     bad = [c for c in raw if (ord(c) < 32 and c not in "\t\n\r") or ord(c) == 127]
@@ -290,5 +345,16 @@ def model_max_seconds() -> float | None:
         card = json.loads((models_dir() / "base" / "base.json").read_text())
         cfg = card["config"]
         return int(cfg["max_tokens"]) * int(cfg["downsample"]) / float(FPS)
+    except Exception:
+        return None
+
+
+def model_min_seconds() -> float | None:
+    """The base generator's shortest motion (one token), None if unknown."""
+    try:
+        from ..features import FPS
+        from ..resources import models_dir
+        card = json.loads((models_dir() / "base" / "base.json").read_text())
+        return int(card["config"]["downsample"]) / float(FPS)
     except Exception:
         return None

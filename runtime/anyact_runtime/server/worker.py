@@ -43,6 +43,7 @@ class WorkerConfig:
     max_seconds: float
     lease_s: float = LEASE_S
     verbose: bool = False
+    beat_s: float = HEARTBEAT_S  # the process heartbeat (workers.heartbeat), busy or idle
 
 
 class Abandoned(Exception):
@@ -325,8 +326,18 @@ def worker_main(cfg_dict: dict) -> None:
     worker = f"w{cfg.index}-{os.getpid()}"
     store = JobStore(Path(cfg.data) / "jobs.db")
     current = None
+    beating = threading.Event()
+
+    def beat():  # a stopped (SIGSTOP) or frozen process stops beating: the pool's watchdog sees it
+        while not beating.wait(cfg.beat_s):
+            try:
+                store.worker_beat(worker)
+            except Exception as e:
+                _log(f"worker heartbeat failed: {e}")
+
     try:
         store.worker_state(worker, os.getpid(), "warming")
+        threading.Thread(target=beat, daemon=True, name="worker-beat").start()
         try:
             notes = warm()
             store.worker_state(worker, os.getpid(), "idle", json.dumps(notes))
@@ -354,6 +365,7 @@ def worker_main(cfg_dict: dict) -> None:
             except Exception:
                 pass
     finally:
+        beating.set()
         try:
             store.forget_worker(worker)
             store.close()
@@ -365,16 +377,26 @@ class WorkerPool:
     """Starts ``n`` workers and supervises them from a thread of the server process."""
 
     def __init__(self, data: Path, n: int, store: JobStore, *, job_timeout: float, max_seconds: float,
-                 verbose: bool = False):
+                 verbose: bool = False, stall_timeout: float = 20.0, job_deadline: float | None = None):
         import multiprocessing as mp
         self.ctx = mp.get_context("spawn")
         self.data, self.n, self.store = Path(data), int(n), store
         self.job_timeout, self.max_seconds, self.verbose = float(job_timeout), float(max_seconds), verbose
+        self.job_deadline = float(job_deadline) if job_deadline else 2.0 * self.job_timeout
+        # the watchdog: a worker whose process heartbeat is older than stall_timeout is killed
+        # (SIGKILL works on a stopped process too) and replaced; /health calls it stalled sooner
+        self.stall_timeout = float(stall_timeout)
+        self.beat_s = max(0.1, min(HEARTBEAT_S, self.stall_timeout / 4.0))
+        self.stale_s = min(self.stall_timeout, max(3.0 * self.beat_s, 1.0))
+        self.startup_grace = max(120.0, 3.0 * self.stall_timeout)  # spawn -> first heartbeat (imports)
         self.procs: list = [None] * self.n
+        self.spawned: list[float] = [0.0] * self.n
         self.deaths: list[list[float]] = [[] for _ in range(self.n)]
         self.stopping = threading.Event()
         self._thread = threading.Thread(target=self._supervise, daemon=True, name="worker-pool")
         self.restarts = 0
+        self.stall_kills = 0
+        self.ever_ready = False
 
     def worker_id(self, i: int) -> str | None:
         p = self.procs[i]
@@ -385,10 +407,11 @@ class WorkerPool:
 
     def _spawn(self, i: int) -> None:
         cfg = WorkerConfig(data=str(self.data), index=i, parent_pid=os.getpid(), max_seconds=self.max_seconds,
-                           verbose=self.verbose)
+                           verbose=self.verbose, beat_s=self.beat_s)
         p = self.ctx.Process(target=worker_main, args=(asdict(cfg),), name=f"anyact-worker-{i}", daemon=True)
         p.start()
         self.procs[i] = p
+        self.spawned[i] = time.time()
 
     def start(self) -> None:
         self._thread.start()
@@ -421,8 +444,9 @@ class WorkerPool:
                     continue  # crashing in a loop: back off
                 self._spawn(i)
                 self.restarts += 1
+        self._watchdog(now)
         self.store.requeue_expired(MAX_ATTEMPTS)
-        for job, wid in self.store.time_out(self.job_timeout):
+        for job, wid in self.store.time_out(self.job_timeout, self.job_deadline):
             for i in range(self.n):
                 if wid is not None and self.worker_id(i) == wid and self.procs[i].is_alive():
                     _log(f"supervisor: job {job} timed out; killing worker {wid}")
@@ -430,6 +454,27 @@ class WorkerPool:
                         os.kill(self.procs[i].pid, signal.SIGKILL)
                     except OSError:
                         pass
+
+    def _watchdog(self, now: float) -> None:
+        """Kill a live worker process whose heartbeat stopped (SIGSTOP, a frozen process); the
+        next tick re-queues its job and starts a replacement, like any worker death."""
+        beats = {w["id"]: w.get("heartbeat") for w in self.store.workers()}
+        for i, p in enumerate(self.procs):
+            if p is None or not p.is_alive():
+                continue
+            wid = self.worker_id(i)
+            hb = beats.get(wid)
+            silent = now - (float(hb) if hb else self.spawned[i])
+            limit = self.stall_timeout if hb else self.startup_grace
+            if silent > limit:
+                _log(f"supervisor: worker {wid} sent no heartbeat for {silent:.1f} s (--worker-stall-timeout "
+                     f"{self.stall_timeout:g}); killing and replacing it")
+                self.stall_kills += 1
+                try:
+                    os.kill(p.pid, signal.SIGKILL)
+                except OSError:
+                    pass
+                p.join(2.0)
 
     def _shutdown(self, grace: float = 5.0) -> None:
         """SIGTERM every worker (each hands its running job back to the queue), then SIGKILL
