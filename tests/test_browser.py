@@ -224,3 +224,28 @@ def test_text_only_job_with_gif_preview_from_the_page(browser, tmp_path):
         wait_for(lambda: job_id[:8] in el("jobs-list").text, what="the recent jobs list")
     finally:
         srv.stop()
+
+
+def test_no_empty_stage_or_slider_before_a_clip(browser, tmp_path):
+    """Before a clip is chosen the page shows no black 300x150 box and no frame slider: the
+    ``hidden`` attribute wins over the ``display`` rules of #stage and #scrub (issue 13)."""
+    from selenium.webdriver.common.by import By
+    srv = ServerProcess(tmp_path / "data", workers=1).start()
+    try:
+        d = browser
+        d.get(f"http://127.0.0.1:{srv.port}/")
+        el = lambda i: d.find_element(By.ID, i)  # noqa: E731
+        wait_for(lambda: "ready" in el("health").text, what="the health line")
+        for i in ("stage", "scrub", "keypoint-section"):
+            display, w, h = d.execute_script(
+                "const e = document.getElementById(arguments[0]); const r = e.getBoundingClientRect();"
+                "return [getComputedStyle(e).display, r.width, r.height];", i)
+            assert display == "none" and w == 0 and h == 0, (i, display, w, h)
+            assert not el(i).is_displayed(), i
+        # and once shown (hidden = false) the stage's own display rule applies again
+        d.execute_script("document.getElementById('stage').hidden = false;"
+                         "document.getElementById('scrub').hidden = false;")
+        assert d.execute_script("return getComputedStyle(document.getElementById('stage')).display") == "inline-block"
+        assert d.execute_script("return getComputedStyle(document.getElementById('scrub')).display") == "flex"
+    finally:
+        srv.stop()

@@ -6,6 +6,9 @@ then runs the same jobs back to back through :func:`~anyact_runtime.generator.ge
 process (after one warm-up call, as the workers warm up at start) and compares.
 
 ``python -m anyact_runtime.server.bench [--jobs N] [--workers W] [--json out.json]``
+
+``--hostile`` measures the issue-13 targets instead (:func:`bench_slow_sockets`,
+:func:`bench_stopped_worker`).
 """
 from __future__ import annotations
 
@@ -117,6 +120,146 @@ def bench_server(n_jobs: int = 10, workers: int | None = None, seconds: float = 
                             "total": round(sum(hwm.values()), 1)}}
 
 
+class _Server:
+    """``anyact serve`` on a free loopback port in a temporary directory (its own process group)."""
+
+    def __init__(self, tmp: str, workers: int, args: tuple = (), env: dict | None = None):
+        self.data = Path(tmp) / "data"
+        self.log = open(Path(tmp) / "server.log", "w")
+        cmd = [sys.executable, "-m", "anyact_runtime.server", "--port", "0", "--data", str(self.data),
+               "--workers", str(workers), *args]
+        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True,
+                                     env={**os.environ, **(env or {})})
+        self.port = _wait_ready(self.proc, self.data, workers)
+
+    def json(self, method: str, path: str, obj=None):
+        body = json.dumps(obj).encode() if obj is not None else None
+        status, data = _request(self.port, method, path, body, {"Content-Type": "application/json"} if body else {})
+        return status, json.loads(data)
+
+    def wait(self, job_id: str, timeout: float = 600.0) -> dict:
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            _, job = self.json("GET", f"/jobs/{job_id}")
+            if job["status"] in ("done", "failed", "cancelled"):
+                return job
+            time.sleep(0.05)
+        raise RuntimeError(f"bench: job {job_id} did not finish in {timeout} s")
+
+    def close(self) -> None:
+        os.killpg(self.proc.pid, signal.SIGTERM)
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(5)
+        self.log.close()
+
+
+def _pct(vals: list[float], q: float) -> float:
+    v = sorted(vals)
+    return v[min(len(v) - 1, max(0, int(round(q * (len(v) - 1)))))]
+
+
+def bench_slow_sockets(n_sockets: int = 200, n_health: int = 100, workers: int | None = None) -> dict:
+    """Issue 13 target: with ``n_sockets`` slow sockets open (half from 127.0.0.1, half each from
+    its own 127.0.1.x address; each sends the start of a request head, then a byte a second),
+    ``/health`` p95 < 100 ms and a new job is accepted and finishes."""
+    import socket
+    import threading
+
+    from . import default_workers
+    workers = workers or default_workers()
+    with tempfile.TemporaryDirectory(prefix="anyact-bench-") as tmp:
+        srv = _Server(tmp, workers)
+        slow, stop = [], threading.Event()
+        try:
+            for i in range(n_sockets):
+                s = socket.socket()
+                if i % 2:
+                    try:
+                        s.bind((f"127.0.{1 + i // 500}.{1 + (i // 2) % 250}", 0))
+                    except OSError:
+                        pass
+                s.connect(("127.0.0.1", srv.port))
+                s.sendall(b"GET /health HTTP/1.1\r\nX-Slow: ")
+                slow.append(s)
+
+            def drip():
+                while not stop.wait(1.0):
+                    for s in slow:
+                        try:
+                            s.send(b"a")
+                        except OSError:
+                            pass
+            threading.Thread(target=drip, daemon=True).start()
+            time.sleep(0.5)
+            lat, codes = [], {}
+            for _ in range(n_health):
+                t0 = time.perf_counter()
+                status, _ = _request(srv.port, "GET", "/health")
+                lat.append(1000 * (time.perf_counter() - t0))
+                codes[status] = codes.get(status, 0) + 1
+                time.sleep(0.02)
+            _, h = srv.json("GET", "/health")
+            t0 = time.perf_counter()
+            status, body = srv.json("POST", "/jobs", {"text": "a person walks forward", "options": {"seconds": 2}})
+            submit_ms = 1000 * (time.perf_counter() - t0)
+            job = srv.wait(body["id"]) if status == 202 else {"status": f"refused {status}"}
+        finally:
+            stop.set()
+            for s in slow:
+                s.close()
+            srv.close()
+    return {"slow_sockets": n_sockets, "health_requests": n_health, "health_status_codes": codes,
+            "health_p50_ms": round(_pct(lat, 0.5), 2), "health_p95_ms": round(_pct(lat, 0.95), 2),
+            "health_max_ms": round(max(lat), 2), "target_p95_ms": 100, "met": _pct(lat, 0.95) < 100 and
+            codes.get(200) == n_health and status == 202 and job["status"] == "done",
+            "new_job_submit_status": status, "new_job_submit_ms": round(submit_ms, 1),
+            "new_job_status": job["status"], "connections": h.get("connections")}
+
+
+def bench_stopped_worker(job_timeout: float = 30.0, stall_timeout: float = 20.0) -> dict:
+    """Issue 13 target: SIGSTOP the only worker in the middle of a job; it is killed and
+    replaced and the job finishes within 2 x the job timeout of its submission."""
+    with tempfile.TemporaryDirectory(prefix="anyact-bench-") as tmp:
+        srv = _Server(tmp, 1, ("--job-timeout", str(job_timeout), "--worker-stall-timeout", str(stall_timeout)),
+                      env={"ANYACT_SERVER_DEBUG_DELAY": "2"})
+        try:
+            _, h = srv.json("GET", "/health")
+            old = h["workers"]["list"][0]["pid"]
+            t0 = time.time()
+            _, body = srv.json("POST", "/jobs", {"text": "a person walks forward", "options": {"seconds": 2}})
+            while srv.json("GET", f"/jobs/{body['id']}")[1]["stage"] != "generating":
+                time.sleep(0.02)
+            os.kill(old, signal.SIGSTOP)
+            t_stop = time.time()
+            degraded_at = replaced_at = None
+            while replaced_at is None and time.time() - t0 < 4 * job_timeout:
+                _, h = srv.json("GET", "/health")
+                if h["status"] == "degraded" and degraded_at is None:
+                    degraded_at = time.time()
+                pids = [w["pid"] for w in h["workers"]["list"]]
+                if pids and old not in pids and h["workers"]["ready"] >= 1:
+                    replaced_at = time.time()
+                time.sleep(0.05)
+            job = srv.wait(body["id"], timeout=4 * job_timeout)
+            t_done = time.time()
+        finally:
+            try:
+                os.kill(old, signal.SIGKILL)
+            except OSError:
+                pass
+            srv.close()
+    total = t_done - t0
+    return {"job_timeout_s": job_timeout, "worker_stall_timeout_s": stall_timeout, "job_status": job["status"],
+            "attempts": job["attempts"], "stopped_after_s": round(t_stop - t0, 2),
+            "degraded_after_stop_s": round(degraded_at - t_stop, 2) if degraded_at else None,
+            "replaced_after_stop_s": round(replaced_at - t_stop, 2) if replaced_at else None,
+            "job_done_after_submit_s": round(total, 2), "limit_s": 2 * job_timeout,
+            "met": job["status"] == "done" and total <= 2 * job_timeout}
+
+
 def _wait_ready(proc: subprocess.Popen, data: Path, workers: int, timeout: float = 120.0) -> int:
     deadline = time.time() + timeout
     port = None
@@ -147,8 +290,17 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=4.0, help="motion length of each job")
     ap.add_argument("--json", default=None, help="also write the result here")
+    ap.add_argument("--hostile", action="store_true",
+                    help="issue 13 targets instead: /health p95 under 200 slow sockets; a stopped worker's job "
+                         "finishing within 2x the job timeout")
+    ap.add_argument("--sockets", type=int, default=200, help="slow sockets for --hostile (default 200)")
+    ap.add_argument("--job-timeout", type=float, default=30.0, help="job timeout for --hostile (default 30)")
     args = ap.parse_args(argv)
-    res = bench_server(args.jobs, args.workers, args.seconds)
+    if args.hostile:
+        res = {"slow_sockets": bench_slow_sockets(args.sockets, workers=args.workers),
+               "stopped_worker": bench_stopped_worker(args.job_timeout), "cpu_count": os.cpu_count()}
+    else:
+        res = bench_server(args.jobs, args.workers, args.seconds)
     print(json.dumps(res, indent=1))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
