@@ -79,6 +79,7 @@ bench: $(VENV)/.full
 	$(PY) -m anyact_export.bench_vfe --seconds 10 --threads 2
 	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_export.bench_e2e --seconds 10 --json results/bench_e2e.json
 	$(PY) -m anyact_runtime.server.bench --jobs 10 --json results/bench_server.json
+	$(PY) -m anyact_runtime.server.bench --hostile --json results/bench_server_hostile.json
 
 # ---- motion condition learning (issues 4 and 10) ---------------------------------------------
 # The base generator is frozen and shipped (models/base); its torch modules are recovered exactly

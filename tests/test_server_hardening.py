@@ -293,3 +293,39 @@ def test_page_css_lets_hidden_win():
     from pathlib import Path
     css = (Path(__file__).resolve().parents[1] / "runtime/anyact_runtime/server/static/style.css").read_text()
     assert "[hidden] { display: none !important; }" in css
+
+
+def test_bearer_token_auth_and_required_beyond_loopback(server_factory, tmp_path):
+    import subprocess
+    import sys
+    from tests.test_server import ROOT
+    # binding beyond loopback without a token: refused at start, exit 2
+    bad = subprocess.run([sys.executable, "-m", "anyact_runtime.server", "--host", "0.0.0.0", "--port", "0",
+                          "--data", str(tmp_path / "x")], capture_output=True, text=True, timeout=60, cwd=str(ROOT),
+                         env={k: v for k, v in os.environ.items() if k != "ANYACT_SERVER_TOKEN"})
+    assert bad.returncode == 2 and "needs a bearer token" in bad.stderr, bad.stderr
+    token = "s3cret-token-" + "x" * 10
+    (tmp_path / "token").write_text(token + "\n")
+    srv = server_factory(workers=1, args=("--host", "0.0.0.0", "--token-file", str(tmp_path / "token"))).start()
+    assert srv.request("GET", "/")[0] == 200 and srv.request("GET", "/static/app.js")[0] == 200  # the page loads
+    status, body, hdrs = srv.json("GET", "/jobs")
+    assert status == 401 and "Bearer" in body["error"] and hdrs["www-authenticate"].startswith("Bearer"), body
+    assert srv.json("GET", "/jobs", headers={"Authorization": "Bearer wrong-token-xxxxxxxx"})[0] == 401
+    auth = {"Authorization": f"Bearer {token}"}
+    status, body, _ = srv.json("POST", "/jobs", json.dumps({"text": "a person walks", "options": {"seconds": 1.2}})
+                               .encode(), {"Content-Type": "application/json"})
+    assert status == 401, body
+    status, body, _ = srv.json("POST", "/jobs", json.dumps({"text": "a person walks", "options": {"seconds": 1.2}})
+                               .encode(), {"Content-Type": "application/json", **auth})
+    assert status == 202, body
+    jid = body["id"]
+    deadline = time.time() + 90
+    while srv.json("GET", f"/jobs/{jid}", headers=auth)[1]["status"] not in ("done", "failed") and time.time() < deadline:
+        time.sleep(0.1)
+    # the page logs in once with /?token=...: an HttpOnly SameSite cookie, then links work
+    status, hdrs, _ = srv.request("GET", f"/?token={token}")
+    assert status == 303 and hdrs["location"] == "/" and "HttpOnly" in hdrs["set-cookie"], hdrs
+    cookie = hdrs["set-cookie"].split(";")[0]
+    status, _, data = srv.request("GET", f"/jobs/{jid}/result.bvh", headers={"Cookie": cookie})
+    assert status == 200 and data.startswith(b"HIERARCHY")
+    assert srv.request("GET", "/?token=wrong-token-xxxxxxxxx")[0] == 401

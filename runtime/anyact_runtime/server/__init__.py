@@ -54,8 +54,21 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="also answer requests whose Host is NAME (repeatable; the bound address and loopback names always)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
                    help="also accept POST/DELETE from pages of ORIGIN, e.g. https://tools.example (repeatable)")
+    p.add_argument("--token-file", default=None, metavar="PATH",
+                   help="require 'Authorization: Bearer <token>' with the token in PATH (or $ANYACT_SERVER_TOKEN); "
+                        "required when --host is not a loopback address")
     p.add_argument("--verbose", action="store_true", help="log every request and job")
     return p
+
+
+def _token(args) -> str | None:
+    path = getattr(args, "token_file", None)
+    if path:
+        try:
+            return open(path, encoding="utf-8").read().strip() or None
+        except OSError as e:
+            raise ValueError(f"--token-file {path!r}: cannot read it ({e.strerror or e})") from None
+    return os.environ.get("ANYACT_SERVER_TOKEN") or None
 
 
 def settings_from_args(args):
@@ -68,7 +81,7 @@ def settings_from_args(args):
                     request_timeout=g("request_timeout", 120.0), max_connections=g("max_connections", 512),
                     max_client_connections=g("max_client_connections", 32), keep_days=g("keep_days", 7.0),
                     keep_mb=g("keep_mb", 2048.0), allow_hosts=tuple(g("allow_host", []) or ()),
-                    allow_origins=tuple(g("allow_origin", []) or ()))
+                    allow_origins=tuple(g("allow_origin", []) or ()), token=_token(args))
 
 
 def run(args) -> None:

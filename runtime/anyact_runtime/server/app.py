@@ -10,6 +10,7 @@ See ``api.txt`` (``GET /api``) for the endpoints.
 from __future__ import annotations
 
 import fcntl
+import hmac
 import ipaddress
 import json
 import math
@@ -67,6 +68,7 @@ class Settings:
     keep_mb: float = 2048.0             # finished jobs' files beyond this total are deleted, oldest first (0: no limit)
     allow_hosts: tuple = ()             # extra Host names served (besides the bound address and loopback)
     allow_origins: tuple = ()           # extra origins allowed to POST/DELETE (besides the server's own)
+    token: str | None = None            # bearer token; required when binding a non-loopback address
 
     @property
     def max_upload_bytes(self) -> int:
@@ -94,6 +96,12 @@ class Settings:
         for o in self.allow_origins:
             if _origin_key(o) is None:
                 raise ValueError(f"--allow-origin takes scheme://host[:port], got {o!r}")
+        if self.token is not None and (len(self.token) < 16 or any(c.isspace() for c in self.token)):
+            raise ValueError("the token (--token-file / ANYACT_SERVER_TOKEN) must be at least 16 characters without "
+                             "spaces")
+        if not is_loopback_host(self.host) and not self.token:
+            raise ValueError(f"binding {self.host!r} (beyond loopback) needs a bearer token: --token-file PATH or "
+                             f"ANYACT_SERVER_TOKEN (clients send 'Authorization: Bearer <token>')")
 
 
 class ServerContext:
@@ -282,6 +290,15 @@ def _retry_after(ctx: ServerContext) -> int:
 # ----------------------------------------------------------------------------------------------
 
 LOOPBACK_NAMES = ("localhost", "localhost.localdomain", "ip6-localhost", "ip6-loopback")
+AUTH_COOKIE = "anyact_token"
+OPEN_ROUTES = ("static", "api", "health")  # served without the token: the page, its assets, the API text, health
+
+
+def is_loopback_host(host: str) -> bool:
+    if host.lower() in LOOPBACK_NAMES:
+        return True
+    ip = _ip(host.strip("[]"))
+    return ip is not None and ip.is_loopback
 
 
 def _split_host(value: str) -> tuple[str, str | None] | None:
@@ -494,6 +511,11 @@ class Handler(BaseHTTPRequestHandler):
             route, allowed = self._route(path)
             if route is None:
                 raise HttpError(404, f"no such endpoint {path[:100]!r}; GET /api describes the API")
+            if self.ctx.settings.token and route[0] not in OPEN_ROUTES:
+                self._check_token()
+            if (self.ctx.settings.token and route == ("static", "index.html") and method in ("GET", "HEAD")
+                    and "token=" in (parts.query or "")):
+                return self._login(parts.query)
             if method not in allowed:
                 raise HttpError(405, f"method {method[:20]} is not allowed on {path[:100]}; allowed: "
                                      f"{', '.join(allowed)}", headers={"Allow": ", ".join(allowed)})
@@ -550,6 +572,36 @@ class Handler(BaseHTTPRequestHandler):
     def _expired(self) -> str | None:
         """Why the connection was cut ("timeout" / "evicted"), None while it is not."""
         return self._conn.expired
+
+    def _presented_token(self) -> str | None:
+        auth = self.headers.get("Authorization")
+        if auth is not None:
+            scheme, _, value = auth.strip().partition(" ")
+            return value.strip() if scheme.lower() == "bearer" else ""
+        for part in (self.headers.get("Cookie") or "").split(";"):
+            k, _, v = part.strip().partition("=")
+            if k == AUTH_COOKIE:
+                return v
+        return None
+
+    def _check_token(self) -> None:
+        got = self._presented_token()
+        want = self.ctx.settings.token
+        if got is None:
+            raise HttpError(401, "this server needs a token: send 'Authorization: Bearer <token>' (the page: open "
+                                 "/?token=<token> once)", headers={"WWW-Authenticate": 'Bearer realm="anyact"'})
+        if not hmac.compare_digest(got.encode("utf-8", "replace"), want.encode()):
+            raise HttpError(401, "the token is wrong", headers={"WWW-Authenticate": 'Bearer error="invalid_token"'})
+
+    def _login(self, query: str) -> None:
+        """``GET /?token=T``: a right token sets an HttpOnly, SameSite=Strict cookie (so the
+        page's requests and download links carry it) and redirects to ``/`` (the token leaves
+        the address bar)."""
+        tok = dict(parse_qsl(query, keep_blank_values=True)).get("token", "")
+        if not hmac.compare_digest(tok.encode("utf-8", "replace"), self.ctx.settings.token.encode()):
+            raise HttpError(401, "the token is wrong", headers={"WWW-Authenticate": 'Bearer error="invalid_token"'})
+        self._send(303, b"", "text/plain", {"Location": "/", "Set-Cookie": f"{AUTH_COOKIE}={tok}; Path=/; HttpOnly; "
+                                                                           f"SameSite=Strict"})
 
     def _check_headers(self, method: str) -> None:
         """Refuse ambiguous framing, a Host this server does not answer to (DNS rebinding) and a
@@ -1101,9 +1153,9 @@ def serve(settings: Settings, ready: threading.Event | None = None, stop: thread
                                                   "pid": os.getpid()}))
     print(f"anyact serve: listening on {url} (data {data}, {settings.workers} worker(s), "
           f"requeued {recovered['requeued']} job(s))", flush=True)
-    hip = _ip(str(host))
-    if not (str(host) in LOOPBACK_NAMES or (hip is not None and hip.is_loopback)):
-        print("anyact serve: WARNING: listening beyond loopback; the server has no authentication", flush=True)
+    if settings.token:
+        print("anyact serve: bearer-token authentication is on (Authorization: Bearer <token>; the page: "
+              f"{url}?token=<token>)", flush=True)
     stop = stop or threading.Event()
     installed = []
     if threading.current_thread() is threading.main_thread():
