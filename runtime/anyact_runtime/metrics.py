@@ -49,6 +49,8 @@ __all__ = [
     "FOOT_PAIRS",
     "jd",
     "jd_min",
+    "jd_per_view",
+    "view_axes",
     "jitter",
     "foot_skating_ratio",
     "foot_floating",
@@ -269,6 +271,22 @@ def _jd_all_views(sparse3d: np.ndarray, cue: np.ndarray, valid: np.ndarray, view
     dist = np.linalg.norm(gen - cue[None], axis=-1)[:, :, 1:]  # (V, F, 9)
     out = (dist * w).sum(axis=(1, 2)) / w.sum()
     return np.where(ok, out, np.inf)
+
+
+def jd_per_view(sparse3d: np.ndarray, cue_joints: np.ndarray, cue_mask: np.ndarray,
+                views: np.ndarray = JD_VIEWS) -> np.ndarray:
+    """:func:`jd` of 10 sparse 3D joints ``(F, 10, 3)`` against a cue in every view of ``views``
+    ``(V, 2)`` at once: ``(V,)`` float64, ``inf`` where the projection is degenerate. Inputs are
+    validated as in :func:`jd` (ValueError naming the problem)."""
+    pts = _check_motion(sparse3d, "sparse3d", 1, NUM_CUE_JOINTS)
+    cue, valid = _check_cue(cue_joints, cue_mask, pts.shape[0])
+    return _jd_all_views(pts, cue, valid, _check_views(views))
+
+
+def view_axes(yaw: float, pitch: float) -> tuple[np.ndarray, np.ndarray]:
+    """The world directions ``(3,)`` of image x (right) and image y (down) of view (yaw, pitch),
+    radians, in the convention of the module docstring."""
+    return _camera_axes(np.float64(_check_angle(yaw, "yaw")), np.float64(_check_angle(pitch, "pitch")))
 
 
 def jd_min(

@@ -30,6 +30,7 @@ from anyact_runtime.features import FPS, features_to_motion
 from anyact_runtime.cue import normalize_local_3d
 from anyact_runtime.metrics import JD_VIEWS, compute_metrics, dominant_frequency
 from anyact_runtime.projection import AugmentParams, orthographic_view_project, project_cue
+from anyact_runtime.refine import refine_to_cue
 from anyact_runtime.skeleton import CUE_JOINT_INDICES
 
 from .common import FeatureSet
@@ -78,6 +79,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cue-scale", type=float, default=2.0, help="the cue guidance scale (the runtime's default 2)")
     ap.add_argument("--prompt", choices=["caption", "neutral"], default="caption",
                     help="neutral: every method gets 'a person moves'; (a) with the true caption is added as the reference")
+    ap.add_argument("--refine", type=float, default=0.0,
+                    help="also report each cue method with the cue-fit refinement (anyact_runtime.refine) at this "
+                         "strength, as its own row '(k)+refine' (0: off)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     base, residual, tok, fmean, fstd = load_frozen_base(args.models)
@@ -109,7 +113,8 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(args.seed)
     order = [pool[j] for j in rng.permutation(len(pool))[: args.takes]]
     keys = ["a"] + (["a_caption"] if args.prompt == "neutral" else []) + [k for k in METHODS if k in adapters]
-    rows = {k: [] for k in keys}  # (a), the reference, always
+    refined = [k for k in keys if k not in ("a", "a_caption")] if args.refine > 0 else []
+    rows = {k: [] for k in keys + [f"{k}+refine" for k in refined]}  # (a), the reference, always
     rhythm = {k: [] for k in rows}
     texts = sorted({c for i in order for c in fs.info[fs.names[i]]["captions"][:1]} | {NEUTRAL})
     vec = dict(zip(texts, embed_texts(texts)))
@@ -128,7 +133,7 @@ def main(argv=None) -> int:
         caption = info["captions"][0]
         periodic = any(info["content"].startswith(p) for p in PERIODIC)
         cue_f = dominant_frequency(cj.reshape(frames, -1), FPS) if periodic and frames >= 2 * FPS / 0.3 else None
-        for key in rows:
+        for key in keys:
             draws = np.random.default_rng([args.seed, count, 7])
             text = vec[caption if (args.prompt == "caption" or key == "a_caption") else NEUTRAL]
             kw = {}
@@ -137,14 +142,19 @@ def main(argv=None) -> int:
             tokens = reference_tokens(base, residual, text, n_tok, lambda s: draws.random(s), **kw)
             with torch.no_grad():
                 out = tok.decode(torch.from_numpy(tokens)[None])[0].numpy() * fs.std + fs.mean
-            joints = features_to_motion(out).joints()
-            met = compute_metrics(joints, FPS, cj, cm)
-            rows[key].append(met)
-            if cue_f is not None:
-                yaw, pitch = JD_VIEWS[met["jd_min_view"]]
-                proj = orthographic_view_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [1]], yaw, pitch)
-                gen_f = dominant_frequency(proj.reshape(frames, -1), FPS)
-                rhythm[key].append(abs(gen_f - cue_f) <= 0.1 * cue_f)
+            motion = features_to_motion(out)
+            variants = [(key, motion)]
+            if key in refined:
+                variants.append((f"{key}+refine", refine_to_cue(motion, cj, cm, args.refine)[0]))
+            for row, m in variants:
+                joints = m.joints()
+                met = compute_metrics(joints, FPS, cj, cm)
+                rows[row].append(met)
+                if cue_f is not None:
+                    yaw, pitch = JD_VIEWS[met["jd_min_view"]]
+                    proj = orthographic_view_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [1]], yaw, pitch)
+                    gen_f = dominant_frequency(proj.reshape(frames, -1), FPS)
+                    rhythm[row].append(abs(gen_f - cue_f) <= 0.1 * cue_f)
         print(f"{count + 1}/{len(order)} {name}", flush=True)
     summary = {}
     for key, mets in rows.items():
@@ -156,7 +166,7 @@ def main(argv=None) -> int:
     lines = [f"# Motion condition learning — evaluation\n",
              f"Command: `python -m anyact_training.eval_condition --takes {args.takes} --seed {args.seed}"
              f"{' --methods ' + args.methods if args.methods else ''}{' --cue-scale %g' % args.cue_scale if args.cue_scale != 2 else ''}"
-             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}` "
+             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}{' --refine %g' % args.refine if args.refine else ''}` "
              f"({len(order)} {args.source} test takes, seeded camera, augmentation off, same seed per method; "
              f"prompt: {'the take' + chr(39) + 's first caption' if args.prompt == 'caption' else repr(NEUTRAL) + ' for every method but (a_caption)'}; "
              f"the frozen base recovered from models/base).\n",
@@ -164,8 +174,10 @@ def main(argv=None) -> int:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, s in summary.items():
         r = lambda m: s[m] / a[m] if a[m] > 0 else float("nan")  # noqa: E731
-        label = "text-only base, true caption (reference)" if key == "a_caption" else METHODS[key][0]
-        lines.append(f"| ({key}) {label} | {trained[key]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | {s['jitter']:.2f} | {r('jitter'):.3f} | "
+        label = ("text-only base, true caption (reference)" if key == "a_caption" else
+                 f"{METHODS[key[:-7]][0]} + cue-fit refinement {args.refine:g} (post-process)" if key.endswith("+refine")
+                 else METHODS[key][0])
+        lines.append(f"| ({key}) {label} | {trained[key.removesuffix('+refine')]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | {s['jitter']:.2f} | {r('jitter'):.3f} | "
                      f"{s['fsr']:.4f} | {r('fsr'):.3f} | {s['ffl']:.4f} | {r('ffl'):.3f} | {s['fsd']:.4f} | {r('fsd'):.3f} | "
                      f"{s['rhythm_share']:.2f} ({s['rhythm_cases']}) |")
     if args.prompt == "neutral":

@@ -511,8 +511,9 @@ class Generator:
     best-of-K included when ``candidates`` is among the options), one instance per cue graph
     (sessions are shared process-wide); text-only motions cached by (prompt, frames, seed)."""
 
-    def __init__(self, options: dict):
+    def __init__(self, options: dict, refine: float = 0.0):
         self.options = options
+        self.refine = refine  # cue-fit refinement strength (anyact_runtime.refine; 0: off)
         self._gens: dict = {}
         self._text_cache: dict = {}
         self.timing = {"cue_calls": 0, "cue_s": 0.0, "cue_frames": 0, "text_calls": 0, "text_s": 0.0}
@@ -556,6 +557,10 @@ class Generator:
         from anyact_runtime.generator import SampleOptions
         t0 = time.perf_counter()
         m = self._generator(self.current).generate(prompt, None, seed, SampleOptions(**self.options), cue=cue)
+        if self.refine:
+            from anyact_runtime.refine import refine_to_cue
+            cj, cm = normalized(cue)
+            m = refine_to_cue(m, cj[:m.num_frames], cm[:m.num_frames], self.refine)[0]
         self.timing["cue_s"] += time.perf_counter() - t0
         self.timing["cue_calls"] += 1
         self.timing["cue_frames"] += m.num_frames
@@ -928,6 +933,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--graph", type=Path, default=None, help="cue graph to evaluate (.onnx or its folder; default: models/condition)")
     ap.add_argument("--candidates", type=int, default=None, help="best-of-K: passed to generate(candidates=K) if the runtime has it")
     ap.add_argument("--cue-scale", type=float, default=None, help="passed to generate(cue_scale=...) (runtime default 2)")
+    ap.add_argument("--refine", type=float, default=0.0,
+                    help="cue-fit refinement strength in (0, 1] applied after generation (a post-process: give "
+                         "the run its own --label); 0: off")
     ap.add_argument("--parts", default=None, help=f"comma-separated subset of {','.join(PARTS)} (default: all; loco runs only with --graph-loco)")
     fam_names = [v[0] for v in HDM05_PROMPTS.values()] + list(AUTHORED)
     ap.add_argument("--families", default=None, help="comma-separated subset of families: " + ", ".join(fam_names))
@@ -991,6 +999,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         if not runtime_supports_candidates():
             ap.error("--candidates: this runtime's generate() has no candidates= parameter (best-of-K is not "
                      "available); drop --candidates")
+    if not (np.isfinite(args.refine) and 0.0 <= args.refine <= 1.0):
+        ap.error(f"--refine must be a strength in [0, 1], got {args.refine}")
     if args.cue_scale is not None and not (np.isfinite(args.cue_scale) and args.cue_scale >= 0):
         ap.error(f"--cue-scale must be a finite number >= 0, got {args.cue_scale}")
     if args.threads is not None:
@@ -1040,7 +1050,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
             return 2
 
     t0, c0 = time.perf_counter(), time.process_time()
-    gen = Generator(options)
+    gen = Generator(options, refine=args.refine)
     families, cases, not_run, notes = [], [], {}, []
     with gen.graph(args.graph):
         if takes is not None:
@@ -1082,7 +1092,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
         "command": "python -m anyact_training.eval_ood " + " ".join(shlex.quote(a) for a in args.argv),
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "graph": str(args.graph) if args.graph else "models/condition (shipped)",
-        "options": options, "threads": args.threads or sessions.INTRA_OP_THREADS,
+        "options": options, "refine": args.refine, "threads": args.threads or sessions.INTRA_OP_THREADS,
         "seeds": args.seed_list, "wall_s": wall, "cpu_s": cpu, "timing": timing, "notes": notes, "not_run": not_run,
         "families": families, "summary": summarize(families), "loco": loco, "cases": cases,
     }

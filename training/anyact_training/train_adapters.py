@@ -57,9 +57,23 @@ class ConditionSet(TokenSet):
         caps = list(np.load(tokens / "captions.npz")["captions"])
         self.neutral = self.text[caps.index(NEUTRAL_PROMPT)] if NEUTRAL_PROMPT in caps else None
         self.local3d, self.glob, self.local2d = c["local3d"], c["global_"], c["local2d"]
+        self.pool = np.flatnonzero(self.lengths >= 2)  # the takes random batches draw from
+
+    def exclude_content(self, content: str | None) -> int:
+        """Leave-content-out: random batches never draw a take of this Bandai content group
+        (``_<content>`` in the take name, e.g. ``wave`` for wave-both/left/right-hand), nor any
+        augmented copy (``#aug``: a recombined copy may carry another take's upper body, and its
+        partner is not recorded). ``content=None`` drops only the augmented copies (the matched
+        control run). Returns the number of takes left."""
+        originals = [i for i in self.pool if "#aug" not in self.names[i]]
+        keep = [i for i in originals if content is None or f"_{content}" not in self.names[i]]
+        if content is not None and len(keep) == len(originals):
+            raise SystemExit(f"--exclude-content {content!r}: no take name contains '_{content}'")
+        self.pool = np.asarray(keep, np.int64)
+        return len(keep)
 
     def cond_batch(self, rng, size: int, max_tokens: int, pad_id: int, takes=None):
-        takes = rng.choice(np.flatnonzero(self.lengths >= 2), size=size) if takes is None else np.asarray(takes)
+        takes = rng.choice(self.pool, size=size) if takes is None else np.asarray(takes)
         lens = np.minimum(self.lengths[takes], max_tokens)
         n = int(lens.max())
         tok = np.full((len(takes), n), pad_id, np.int64)
@@ -128,6 +142,10 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=2e-4)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--exclude-content", default=None,
+                    help="leave-content-out (make eval-ood part ii): train on no take of this Bandai content "
+                         "group (e.g. wave) and on no augmented copy; validation is unchanged; 'none': "
+                         "drop only the augmented copies (the matched control)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -138,6 +156,9 @@ def main(argv=None) -> int:
     c = base.c
     train = ConditionSet(args.tokens, args.condition, "train")
     val = ConditionSet(args.tokens, args.condition, "val")
+    if args.exclude_content:
+        content = None if args.exclude_content == "none" else args.exclude_content
+        print(f"leave-content-out {args.exclude_content!r}: {train.exclude_content(content)} train takes", flush=True)
     bundle = AdapterBundle(base, args.stage, args.ablation)
     if args.init_cue and not (out / "last.pt").exists():
         warm_start(bundle, base, args.init_cue, args.stage)
