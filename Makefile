@@ -164,6 +164,26 @@ export-vfe: $(VENV)/.full
 
 eval-vfe: $(VENV)/.full
 	$(PY) -m anyact_training.eval_vfe --shared $(SHARED) --out results/vfe.md
+	$(PY) -m anyact_export.eval_vfe --shared $(SHARED) --out results/vfe_real.md
+
+# ---- issue 11: real-footage reference set (examples/reference) and the pretrained human model ----
+# eval-vfe-real: tracking (frame-0 keypoints, keyframes every 1 s), each head, BlazePose and the router
+# against the by-eye reference set -> results/vfe_real.md (runtime code only).
+# blazepose: npm pack @mediapipe/pose -> tf2onnx --tflite -> models/vfe/blazepose.onnx + .json. The
+# converter needs tensorflow-cpu + tf2onnx (+ ai-edge-litert for the parity check), the [blazepose]
+# extra; they live in their own environment $(TFENV) so the project's .venv never holds tensorflow.
+.PHONY: eval-vfe-real blazepose
+TFENV ?= build/tfenv
+eval-vfe-real: $(VENV)/.runtime
+	$(PY) -m anyact_export.eval_vfe --shared $(SHARED) --out results/vfe_real.md
+
+$(TFENV)/.ok:
+	test -x $(TFENV)/bin/python || $(PYTHON) -m venv $(TFENV)
+	$(TFENV)/bin/python -m pip install -q tensorflow-cpu==2.22.0 tf2onnx==1.17.0 ai-edge-litert==2.4.1 onnx onnxruntime opencv-contrib-python-headless
+	touch $@
+
+blazepose: $(TFENV)/.ok
+	PYTHONPATH=runtime:export $(TFENV)/bin/python -m anyact_export.blazepose --out models/vfe
 
 # ---- out-of-distribution cues (issue 10 §4): HDM05 cut actions, leave-content-out, authored cues --
 # `ood-data` (data/ood/hdm05, anyact_training.ood_data) comes with the HDM05 reader.

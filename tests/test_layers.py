@@ -48,7 +48,7 @@ LAYERS: list[tuple[str, set[str]]] = [
     ("core", {"bvh", "motion", "features", "edits", "cue", "keypoint_sets", "keypoints", "projection",
               "metrics", "video", "synthetic"}),
     # components built on the core: text encoder, keypoint heads, tracking, the VFE, overlays, previews
-    ("components", {"text", "heads", "tracking", "vfe", "overlay", "preview"}),
+    ("components", {"text", "heads", "blazepose", "tracking", "vfe", "overlay", "preview"}),
     # the generator: text / cue / video -> Motion
     ("generation", {"generator"}),
     # the batch server (every module under server/)
