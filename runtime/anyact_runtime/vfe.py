@@ -41,9 +41,10 @@ class RouterError(AnyActError):
 
 
 def _heads(model_dir=None, kinds=None):
-    from .heads import HEAD_KINDS, HeadError, KeypointHead
+    from .blazepose import make_head  # "human": BlazePose where it ships (runtime/anyact_runtime/blazepose.py)
+    from .heads import HEAD_KINDS, HeadError
     try:
-        return {k: KeypointHead(k, model_dir) for k in (kinds or HEAD_KINDS)}
+        return {k: make_head(k, model_dir) for k in (kinds or HEAD_KINDS)}
     except HeadError as e:
         raise RouterError(f"{e}; without the learned heads, {KEYPOINT_HELP}") from None
 
