@@ -248,6 +248,8 @@ def main(argv=None) -> int:
     try:
         result = args.func(args)
     except (AnyActError, ValueError) as e:  # bad input: the message names what is wrong
+    from .batch import add_cli as add_batch_cli
+    add_batch_cli(sub, parents=[common])
         print(f"error: {e}", file=sys.stderr)
         return 2
     except OSError as e:  # e.g. an output path that cannot be written
@@ -258,7 +260,7 @@ def main(argv=None) -> int:
             print(json.dumps(result, indent=1))
         else:
             _print_human(result)
-    return 0
+    return getattr(args, "_exit_code", 0)
 
 
 if __name__ == "__main__":
