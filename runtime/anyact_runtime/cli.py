@@ -231,6 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_cli(sub, parents=[common])
+    from .batch import add_cli as add_batch_cli
+    add_batch_cli(sub, parents=[common])
     return ap
 
 
@@ -248,8 +250,6 @@ def main(argv=None) -> int:
     try:
         result = args.func(args)
     except (AnyActError, ValueError) as e:  # bad input: the message names what is wrong
-    from .batch import add_cli as add_batch_cli
-    add_batch_cli(sub, parents=[common])
         print(f"error: {e}", file=sys.stderr)
         return 2
     except OSError as e:  # e.g. an output path that cannot be written
