@@ -43,10 +43,11 @@ KNOWN_TRAINING_TO_EXPORT = {
 # ---- (c) the runtime's layers, lowest first; a module may import its own layer or lower ----------
 LAYERS: list[tuple[str, set[str]]] = [
     # no project dependency but each other: errors, maths, the skeleton, model files and sessions
-    ("foundation", {"errors", "rotations", "skeleton", "progress", "sampling", "resources", "sessions"}),
+    ("foundation", {"errors", "rotations", "skeleton", "progress", "sampling", "resources", "sessions",
+                    "windows"}),
     # the motion/cue data types, their file formats, features, projection, metrics, video I/O
     ("core", {"bvh", "motion", "features", "edits", "cue", "keypoint_sets", "keypoints", "projection",
-              "metrics", "video", "synthetic"}),
+              "metrics", "video", "synthetic", "tracking_cases"}),
     # components built on the core: text encoder, keypoint heads, tracking, the VFE, overlays, previews
     ("components", {"text", "heads", "blazepose", "tracking", "vfe", "overlay", "preview"}),
     # the generator: text / cue / video -> Motion

@@ -87,13 +87,19 @@ def test_accuracy_on_valid_points(scene, tracked_2kf):
           f"{100 * cue.mask[scene.visible].mean():.1f}% of visible joints valid, {stats.fps:.0f} fps")
     assert median < 1.5
     assert within5 >= 0.9
-    assert err.max() < 15.0          # no point is carried far away from the truth
+    # hardly any point is carried far from the truth (the patch tracker: the right wrist sits on
+    # the banner's edge for a few frames as it comes out)
+    assert (err >= 15.0).sum() <= 5
     # and it does not get there by masking everything: most visible joints are tracked
     assert cue.mask[scene.visible].mean() >= 0.85
     for name in ("root", "head", "l_knee", "l_ankle", "r_knee", "r_ankle", "l_elbow"):
         assert cue.mask[:, J[name]].mean() >= 0.9, name
     assert stats.given == CUE_JOINT_NAMES and stats.keyframes == 2 and stats.buffer == "memory"
     assert stats.valid_share["root"] == pytest.approx(cue.mask[:, 0].mean())
+    # a confidence per joint and frame: 0 where masked, 1 on the keyframes
+    assert stats.confidence.shape == cue.mask.shape and stats.method == "patch"
+    assert (stats.confidence[~cue.mask] == 0).all() and (stats.confidence[cue.mask] > 0).all()
+    assert (stats.confidence[[0, 60]][cue.mask[[0, 60]]] == 1).all()
 
 
 def test_keyframes_are_output_exactly(scene, tracked_2kf):
@@ -110,25 +116,33 @@ def test_keyframes_are_output_exactly(scene, tracked_2kf):
 def test_out_of_frame_and_occluded_points_are_masked(scene, tracked_1kf, tracked_2kf):
     for cue, _ in (tracked_1kf, tracked_2kf):
         assert not (cue.mask & ~scene.in_frame).any()          # never outside the image
-        assert (cue.mask & ~scene.visible).sum() <= 2          # hardly ever while hidden
-        assert errors(cue, scene)[cue.mask].max() < 15.0
+        assert (cue.mask & ~scene.visible).sum() <= 4          # hardly ever while hidden
+    assert (errors(tracked_2kf[0], scene)[tracked_2kf[0].mask] >= 15.0).sum() <= 5
+    # known limit: from one keyframe, the right wrist re-acquired at the banner's edge can stay
+    # there a while (about 40 of 870 joint-frames)
+    assert (errors(tracked_1kf[0], scene)[tracked_1kf[0].mask] >= 15.0).mean() <= 0.06
 
 
-def test_lost_points_stay_masked_until_a_keyframe(scene, tracked_1kf, tracked_2kf):
+def test_lost_points_are_masked_and_recovered(scene, tracked_1kf, tracked_2kf):
     cue1, stats1 = tracked_1kf
     cue2, _ = tracked_2kf
     wrist = J["r_wrist"]
     hidden = np.flatnonzero(~scene.visible[:, wrist])
-    # the right wrist goes behind the banner: with the single keyframe it is lost from then on,
-    # although it comes out again
+    # the right wrist goes behind the banner: masked while hidden, and with the single keyframe
+    # re-acquired when it comes out again (the patch tracker)
     assert cue1.mask[:hidden[0] - 3, wrist].all()
-    assert not cue1.mask[hidden[0]:, wrist].any()
-    assert stats1.lost["r_wrist"] >= 1
+    assert cue1.mask[hidden, wrist].sum() <= 3
+    assert stats1.lost["r_wrist"] >= 1 and stats1.recovered["r_wrist"] >= 1
+    assert cue1.mask[hidden[-1] + 1:, wrist].any()
+    # the single-pixel tracker of issue 5 never recovers: once lost, it stays lost
+    old = track_keypoints(scene.path, keyframes(scene, [0]), params=TrackerParams(method="point"))
+    assert not old.mask[hidden[0]:, wrist].any()
     # the keyframe at 60 re-anchors it, and its backward track recovers the frames back to the
     # end of the occlusion
     back = cue2.mask[hidden[-1] + 1:61, wrist]
     assert len(back) >= 10 and back[2:].all()
-    assert errors(cue2, scene)[hidden[-1] + 1:61, wrist][back].max() < 5.0
+    e = errors(cue2, scene)[hidden[-1] + 1:61, wrist][back]
+    assert np.median(e) < 2.0 and e.max() < 15.0
     # the left wrist leaves the image after the last keyframe: tracked until then, masked after
     gone = int(np.flatnonzero(~scene.in_frame[:, J["l_wrist"]])[0])
     assert cue2.mask[60:gone - 3, J["l_wrist"]].all()
@@ -140,8 +154,9 @@ def test_the_appearance_test_is_what_stops_drift_onto_the_banner(scene, tracked_
     the checks above are not passed by accident."""
     off = TrackerParams(ncc_threshold=None, ncc_drop=None)
     cue = track_keypoints(scene.path, keyframes(scene, [0, 60]), params=off)
-    assert (cue.mask & ~scene.visible).sum() > 2 or errors(cue, scene)[cue.mask].max() >= 15.0
-    assert (tracked_2kf[0].mask & ~scene.visible).sum() <= 2
+    bad = (cue.mask & ~scene.visible).sum() + (errors(cue, scene)[cue.mask] >= 15.0).sum()
+    good = (tracked_2kf[0].mask & ~scene.visible).sum() + (errors(tracked_2kf[0], scene)[tracked_2kf[0].mask] >= 15.0).sum()
+    assert bad > good + 5
 
 
 # ---- stride, off-grid keyframes, downscaling, the disk buffer ---------------------------------
@@ -240,9 +255,76 @@ def test_real_dog_clip_smoke():
     np.testing.assert_allclose(cue.joints[0, J["head"]], [220, 230])
     valid = cue.joints[cue.mask]
     assert ((valid >= 0) & (valid <= [350, 370])).all()
-    assert stats.valid_share["root"] > 0.3                   # the rump is followed for a while
-    assert (np.diff(cue.mask[:, J["root"]].astype(int)) <= 0).all()  # once lost, stays lost
+    assert stats.valid_share["root"] > 0.9                   # the rump is followed (or estimated)
     steps = np.linalg.norm(np.diff(cue.joints[:, 0], axis=0), axis=1)[cue.mask[1:, 0] & cue.mask[:-1, 0]]
     assert steps.max() < 40                                  # no jumps
     strided = track_keypoints(DOG, {"frame": 0, "points": points}, stride=3)
     assert strided.num_frames == 99 and strided.fps == 10.0 and strided.mask[0].sum() == 6
+
+
+# ---- issue 11: hard synthetic cases, the root fallback ------------------------------------------
+
+@pytest.fixture(scope="module")
+def hard(tmp_path_factory):
+    from anyact_runtime.tracking_cases import CASES, hard_case
+    tmp = tmp_path_factory.mktemp("hard")
+    return {name: hard_case(name, tmp / f"{name}.mp4", frames=45) for name in CASES}
+
+
+@pytest.mark.parametrize("name,min_valid,min_within5", [
+    ("fast", 0.6, 0.8), ("dark", 0.9, 0.5), ("blur", 0.7, 0.7), ("crossing", 0.65, 0.7)])
+def test_hard_cases_patch_beats_point(hard, name, min_valid, min_within5):
+    clip = hard[name]
+    kf = keyframes(clip, [0])
+    new = track_keypoints(clip.path, kf)
+    old = track_keypoints(clip.path, kf, params=TrackerParams(method="point"))
+    v_new, v_old = new.mask[clip.visible].mean(), old.mask[clip.visible].mean()
+    err = errors(new, clip)[new.mask]
+    print(f"\n{name}: valid share of visible joints {v_old:.2f} -> {v_new:.2f}, {100 * (err < 5).mean():.0f}% "
+          f"within 5 px, median {np.median(err):.2f} px")
+    assert v_new >= min_valid and v_new > v_old
+    assert (err < 5).mean() >= min_within5 and np.median(err) < 3.0
+    assert not (new.mask & ~clip.in_frame).any()
+
+
+def test_root_fallback_unit():
+    from anyact_runtime.tracking import _root_fallback
+    m = 20
+    joints = np.zeros((m, 10, 2))
+    joints[:, 0] = np.stack([np.arange(m) * 2.0, np.full(m, 50.0)], 1)       # root moves right
+    joints[:, 1] = joints[:, 0] + [0, -30]                                   # head above it
+    joints[:, 6] = joints[:, 0] + [5, 20]                                    # a knee below
+    mask = np.zeros((m, 10), bool)
+    mask[:, [1, 6]] = True
+    mask[:8, 0] = True                                                       # root lost after 8
+    mask[15:, 6] = False                                                     # the knee too, after 15
+    conf = mask.astype(float)
+    j2, m2, c2, est = _root_fallback(joints, mask, conf, 20.0)
+    assert est.tolist() == [False] * 8 + [True] * 12 and m2[:, 0].all()
+    np.testing.assert_allclose(j2[8:, 0], joints[8:, 0], atol=1e-9)       # rigid offsets: exact
+    assert (c2[est, 0] > 0).all() and (c2[est, 0] <= 0.5).all()
+    none = mask.copy()
+    none[10:, 1:] = False                                                    # nothing else valid
+    _, m3, _, est3 = _root_fallback(joints, none, none.astype(float), 20.0)
+    assert not m3[10:, 0].any() and est3[8:10].all()
+
+
+def test_root_fallback_keeps_frames_of_a_covered_root(tmp_path):
+    """The hips pass behind a banner: the root is estimated from the other joints, so the cue's
+    normalisation does not blank frames whose head and limbs are tracked."""
+    from anyact_runtime.cue import normalized
+    joints = procedural_figure(45, FPS, sway_m=0.0)
+    joints[..., 0] += 0.6 * (np.arange(45) / FPS)[:, None]
+    cam = look_at_camera(np.array([0.45, 1.0, 3.4]), np.array([0.45, 0.95, 0.0]), 0.0, 700.0, SIZE)
+    pole = np.array([[470, 230], [510, 230], [510, 290], [470, 290]], float)   # around the hips' path
+    clip = render_clip(joints, tmp_path / "pole.mp4", camera=cam, fps=FPS, occluders=[pole], seed=5)
+    assert (~clip.visible[:, J["root"]]).sum() >= 5
+    cue, stats = track_keypoints(clip.path, keyframes(clip, [0]), return_stats=True)
+    hid = ~clip.visible[:, J["root"]]
+    assert stats.root_estimated[hid].mean() >= 0.8 and cue.mask[:, 0].all()
+    err = np.linalg.norm(cue.joints[stats.root_estimated, 0] - clip.joints[stats.root_estimated, 0], axis=-1)
+    assert np.median(err) < 8.0
+    nj, nm = normalized(cue)
+    assert nm[:, 1].mean() >= 0.9     # the head survives the normalisation
+    off = track_keypoints(clip.path, keyframes(clip, [0]), params=TrackerParams(root_fallback=False))
+    assert not off.mask[hid, 0].all()

@@ -123,18 +123,21 @@ def cmd_generate(args) -> dict:
     info: dict = {}
     motion = generate(text=text, seconds=args.seconds, seed=args.seed, cue=args.cue, video=args.video,
                       keypoints=args.keypoints, stride=args.stride, extract=args.extract, info=info,
+                      start=args.start, end=args.end, allow_sparse=args.allow_sparse,
                       progress=_progress(args), steps=args.steps, cond_scale=args.cond_scale,
-                      cue_scale=args.cue_scale, temperature=args.temperature, candidates=args.candidates,
+                      cue_scale=args.cue_scale, temperature=args.temperature, candidates=args.candidates, refine=args.refine,
                       jump_height=args.jump_height, arm_spread=args.arm_spread, path=path)
     motion.save_bvh(args.output)
     res = {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
            "text": text, "seed": args.seed, "cue": args.cue}
     if args.video:
         res["video"] = args.video
-        res["extraction"] = {k: v for k, v in info.items() if k not in ("cue", "candidates")}
+        res["extraction"] = {k: v for k, v in info.items() if k not in ("cue", "candidates", "refine")}
         if args.save_cue:
             info["cue"].save(args.save_cue)
             res["cue"] = args.save_cue
+    if "refine" in info:  # the cue-fit post-process: JD-Min against the cue before and after it
+        res["refine"] = info["refine"]
     if "candidates" in info:  # best-of-K: every candidate's JD-Min against the cue, the chosen index
         res["candidates"] = info["candidates"]
         res["jd_min"] = info["candidates"]["jd_min"][info["candidates"]["chosen"]]
@@ -150,7 +153,8 @@ def cmd_cue(args) -> dict:
     """Video (+ user keypoints) -> cue .npz: tracked keypoints (path A) or a learned head (path B)."""
     from .vfe import extract_cue
 
-    cue, info = extract_cue(args.video, args.keypoints, path=args.extract, stride=args.stride, progress=_progress(args))
+    cue, info = extract_cue(args.video, args.keypoints, path=args.extract, stride=args.stride, progress=_progress(args),
+                            start=args.start, end=args.end, allow_sparse=args.allow_sparse)
     cue.save(args.output)
     res = {"output": str(args.output), "frames": cue.num_frames, "fps": cue.fps, "size": list(cue.size), **info}
     if args.overlay:
@@ -173,6 +177,13 @@ exit codes: 0 success; 2 bad input (the message names what is wrong); 1 unexpect
 --json prints one JSON object on stdout (and no progress bars); --quiet hides progress bars."""
 
 
+def _stretch_args(p) -> None:
+    p.add_argument("--start", type=float, default=None, help="with --video: start of the stretch to use (seconds)")
+    p.add_argument("--end", type=float, default=None, help="with --video: end of the stretch to use (seconds)")
+    p.add_argument("--allow-sparse", action="store_true",
+                   help="with --video: go on even if less than 60%% of the extracted cue is valid")
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -192,11 +203,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--extract", default="auto", choices=["auto", "track", "human", "animal"],
                    help="with --video: the extraction path (auto: keypoints -> tracking, else the router)")
     g.add_argument("--stride", type=int, default=1, help="with --video: use every n-th frame")
+    _stretch_args(g)
     g.add_argument("--save-cue", default=None, help="with --video: also write the extracted cue .npz")
     g.add_argument("--cue", default=None, help="a cue .npz (from `anyact cue` or your own): the motion reenacts it; its length sets the motion's")
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
     g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue or --video)")
     g.add_argument("--temperature", type=float, default=1.0)
+    g.add_argument("--refine", type=float, default=0.0,
+                   help="cue-fit refinement strength 0..1 (with --cue or --video; default 0 = off): after "
+                        "generation, bend the head and limbs towards the cue in its best view, feet kept planted "
+                        "(a geometric post-process, not the learned result; JD-Min before/after in the output)")
     g.add_argument("--candidates", type=int, default=1,
                    help="best-of-K (1..16, with --cue or --video): draw K candidates in the same model runs and keep "
                         "the one closest to the cue (lowest JD-Min); candidate 0 is the plain --seed draw")
@@ -211,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--keypoints", help="keypoint JSON (docs/keypoints.md); without it a learned head is chosen")
     c.add_argument("--extract", default="auto", choices=["auto", "track", "human", "animal"])
     c.add_argument("--stride", type=int, default=1, help="use every n-th frame")
+    _stretch_args(c)
     c.add_argument("--overlay", help="also write the video with the cue drawn on it")
     c.add_argument("-o", "--output", required=True, help="output cue .npz")
     c.set_defaults(func=cmd_cue)

@@ -121,7 +121,13 @@ class BaseGenerator:
 
     @property
     def max_seconds(self) -> float:
+        """One window of the transformers (10 s); longer motions are windowed (:mod:`.windows`)."""
         return self.max_tokens * self.downsample / FPS
+
+    @property
+    def max_total_seconds(self) -> float:
+        from .windows import MAX_TOTAL_SECONDS
+        return MAX_TOTAL_SECONDS
 
     def text_vector(self, text: str | bytes | None) -> np.ndarray:
         """(384,) float32: the prompt's sentence vector; None = the explicit unconditional vector."""
@@ -136,7 +142,8 @@ class BaseGenerator:
             raise AnyActError(f"seconds must be a number, got {seconds!r}")
         if not 0 < seconds <= self.max_seconds:
             raise AnyActError(f"seconds must be in (0, {self.max_seconds:g}], got {seconds:g} "
-                              f"(the model generates at most {self.max_seconds:g} s)")
+                              f"(the model generates at most {self.max_seconds:g} s; a longer motion follows a "
+                              f"video or cue, generated in overlapping windows)")
         return int(max(1, round(seconds * FPS / self.downsample)))
 
     def estimate_tokens(self, text_vec: np.ndarray, rng: np.random.Generator) -> int:
@@ -238,7 +245,8 @@ class BaseGenerator:
                              n_tokens, self.mask_id, self.num_codes, uniform, opts.steps, opts.keep_ratio, opts.temperature)
         return self._residual(base[None], text_vec, [uniform], opts)[0]
 
-    def _residual(self, base: np.ndarray, text_vec: np.ndarray, uniforms, opts: SampleOptions) -> np.ndarray:
+    def _residual(self, base: np.ndarray, text_vec: np.ndarray, uniforms, opts: SampleOptions,
+                  fixed: np.ndarray | None = None) -> np.ndarray:
         """Residual layers of K candidates, base (K, N) -> (K, N, Q): 2K rows (t, u per candidate) a layer."""
         kc = base.shape[0]
         drops = np.tile(np.float32([0.0, 1.0]), kc)
@@ -254,7 +262,39 @@ class BaseGenerator:
             return guide((rows[:, 0], rows[:, 1]), opts.cond_scale)
 
         return residual_decode_batch(logits, base, self.num_quantizers, self.num_codes, uniforms, opts.keep_ratio,
-                                     opts.residual_temperature, min(layers, self.num_quantizers - 1))
+                                     opts.residual_temperature, min(layers, self.num_quantizers - 1), fixed=fixed)
+
+    def sample_tokens_windowed(self, text_vec: np.ndarray, n_tokens: int, cue_feat: np.ndarray | None, uniform,
+                               opts: SampleOptions, info: dict | None = None) -> np.ndarray:
+        """Tokens (N, Q) of a motion longer than one window (:mod:`.windows`): windows of
+        ``max_tokens`` overlapping by ``OVERLAP_TOKENS``, each window's overlap fixed to the previous
+        window's tokens (masked-token inpainting), the cue (``(4N, 30)`` or None) sliced per window."""
+        from .windows import OVERLAP_TOKENS, plan_windows, seams
+        wins = plan_windows(n_tokens, self.max_tokens, OVERLAP_TOKENS)
+        tokens = np.full((n_tokens, self.num_quantizers), -1, np.int64)
+        s1, s2 = np.float32(opts.cond_scale), np.float32(opts.cue_scale)
+        drops = np.array([0.0, 1.0], np.float32)
+        done = 0
+        for a, b in wins:
+            ov = max(0, done - a)
+            fixed = np.full((b - a, self.num_quantizers), -1, np.int64)
+            fixed[:ov] = tokens[a:a + ov]
+            if cue_feat is not None:
+                feat = cue_feat[a * self.downsample: b * self.downsample]
+
+                def logits(ids, feat=feat):
+                    u, t, tc = self.cue_rows(ids, text_vec, feat)
+                    return u + s1 * (t - u) + s2 * (tc - t)
+            else:
+                def logits(ids):
+                    return guide(self.mask_logits(ids[0], text_vec, drops), opts.cond_scale)[None]
+            base = masked_decode_batch(logits, b - a, self.mask_id, self.num_codes, [uniform], opts.steps,
+                                       opts.keep_ratio, opts.temperature, fixed=fixed[:, 0])
+            tokens[a:b] = self._residual(base, text_vec, [uniform], opts, fixed=fixed)[0]
+            done = b
+        if info is not None:
+            info["windows"] = {"tokens": [list(w) for w in wins], "seam_frames": seams(wins, self.downsample)}
+        return tokens
 
     def sample_tokens_cue(self, text_vec: np.ndarray, cue_feat: np.ndarray, uniform, opts: SampleOptions,
                           split: bool | None = None) -> np.ndarray:
@@ -282,9 +322,10 @@ class BaseGenerator:
         from .cue import normalized
         joints, mask = normalized(cue)
         m = len(joints)
-        if m / FPS > self.max_seconds + 1e-9:
-            raise AnyActError(f"the cue lasts {m / FPS:.2f} s at {FPS:g} fps; the model generates at most "
-                              f"{self.max_seconds:g} s: trim the clip (or pass a shorter stretch of frames)")
+        if m / FPS > self.max_total_seconds + 1e-9:
+            raise AnyActError(f"the cue lasts {m / FPS:.2f} s at {FPS:g} fps; at most {self.max_total_seconds:g} s "
+                              f"are generated (in overlapping windows): pick a stretch with start/end "
+                              f"(--start/--end seconds)")
         n = m // self.downsample
         if n < 1:
             raise AnyActError(f"the cue is too short: {m} frames at {FPS:g} fps, at least {self.downsample} needed")
@@ -308,6 +349,14 @@ class BaseGenerator:
             if seconds is not None:
                 raise AnyActError("give either a cue or seconds: with a cue, the cue's length sets the motion's")
             feat = self.cue_features(cue)
+            n = feat.shape[0] // self.downsample
+            if n > self.max_tokens:
+                if opts.candidates > 1:
+                    raise AnyActError(f"candidates={opts.candidates} works on cues up to {self.max_seconds:g} s; this "
+                                      f"one lasts {n * self.downsample / FPS:g} s (windowed): use candidates=1")
+                rng = np.random.default_rng(int(seed))
+                tokens = self.sample_tokens_windowed(text_vec, n, feat, lambda shape: rng.random(shape), opts, info)
+                return features_to_motion(self.decode(tokens), FPS)
             if opts.candidates > 1:
                 return self.best_of(text_vec, feat, cue, seed, opts, info)
             rng = np.random.default_rng(int(seed))
@@ -315,7 +364,10 @@ class BaseGenerator:
         else:
             rng = np.random.default_rng(int(seed))
             n = self.tokens_for_seconds(seconds) if seconds is not None else self.estimate_tokens(text_vec, rng)
-            tokens = self.sample_tokens(text_vec, n, lambda shape: rng.random(shape), opts)
+            if n > self.max_tokens:
+                tokens = self.sample_tokens_windowed(text_vec, n, None, lambda shape: rng.random(shape), opts, info)
+            else:
+                tokens = self.sample_tokens(text_vec, n, lambda shape: rng.random(shape), opts)
         return features_to_motion(self.decode(tokens), FPS)
 
     def best_of(self, text_vec: np.ndarray, cue_feat: np.ndarray, cue, seed: int, opts: SampleOptions,
@@ -360,7 +412,8 @@ def default_generator() -> BaseGenerator:
 def generate(text: str | bytes | None = None, seconds: float | None = None, seed: int = 0, cue=None,
              jump_height: float | None = None, arm_spread: float | None = None, path=None,
              video=None, keypoints=None, stride: int = 1, extract: str = "auto", info: dict | None = None,
-             progress=None, **sample_options) -> Motion:
+             progress=None, start: float | None = None, end: float | None = None, allow_sparse: bool = False,
+             refine: float = 0.0, **sample_options) -> Motion:
     """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
     the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.Cue` or a path to a cue
@@ -376,6 +429,16 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     router picks a learned head; ``extract`` forces a path; ``stride`` skips frames), then
     generates from that cue. Pass a dict as ``info`` to receive what the extractor did (and the
     cue, under ``"cue"``); ``progress``: a :class:`~anyact_runtime.progress.Progress`.
+    ``start`` / ``end`` (seconds, with ``video``) pick a stretch of the clip. If less than 60 % of
+    the extracted cue is valid, :class:`~anyact_runtime.vfe.SparseCueError` names the frames where
+    a keyframe would help; ``allow_sparse=True`` goes on anyway. A cue (or video stretch) longer
+    than 10 s, up to 60 s, is generated in overlapping windows (:mod:`.windows`;
+    ``info["windows"]`` holds them and the seam frames); text-only ``seconds`` stay <= 10.
+
+    ``refine`` (0..1, default 0 = off; needs a cue): the cue-fit refinement
+    (:func:`~anyact_runtime.refine.refine_to_cue`), a geometric post-process that bends the head
+    and limbs towards the cue in its best view at that strength; ``info["refine"]`` holds JD-Min
+    before and after. It is not the learned result and is reported apart from it.
 
     Edits (see :mod:`anyact_runtime.edits`), applied to the generated motion in this order:
     ``path`` (planar waypoints in metres, a post-hoc root override), ``jump_height`` (factor),
@@ -386,11 +449,14 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
         if cue is not None:
             raise AnyActError("give either a video or a cue, not both")
         from .vfe import extract_cue
-        cue, extracted = extract_cue(video, keypoints, path=extract, stride=stride, progress=progress)
+        cue, extracted = extract_cue(video, keypoints, path=extract, stride=stride, progress=progress,
+                                     start=start, end=end, allow_sparse=allow_sparse)
         if info is not None:
             info.update(extracted, cue=cue)
     elif keypoints is not None:
         raise AnyActError("keypoints were given without a video: they are clicked on a video's frames")
+    elif start is not None or end is not None:
+        raise AnyActError("start/end pick a stretch of a video: give video=... (a cue file is used whole)")
     if cue is not None and not hasattr(cue, "joints"):
         from .cue import Cue
         cue = Cue.load(cue)
@@ -398,7 +464,19 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
         opts = SampleOptions(**sample_options)
     except TypeError as e:
         raise AnyActError(f"unknown generate() option: {e}") from None
+    if refine:
+        from .refine import check_strength
+        refine = check_strength(refine, "refine")
+        if cue is None:
+            raise AnyActError(f"refine={refine:g} bends the motion towards a cue: give a video or a cue file")
     motion = default_generator().generate(text, seconds, seed, opts, cue=cue, info=info)
+    if refine:
+        from .cue import normalized
+        from .refine import refine_to_cue
+        cj, cm = normalized(cue)
+        motion, report = refine_to_cue(motion, cj[:motion.num_frames], cm[:motion.num_frames], refine)
+        if info is not None:
+            info["refine"] = report
     if path is not None:
         motion = edits.follow_path(motion, path)
     if jump_height is not None:

@@ -66,12 +66,17 @@ def _stacked_uniform(uniforms: Sequence[UniformFn], shape: tuple[int, ...]) -> n
 
 def masked_decode_batch(logits_fn: Callable[[np.ndarray], np.ndarray], n_tokens: int, mask_id: int, num_codes: int,
                         uniforms: Sequence[UniformFn], steps: int = 10, keep_ratio: float = 0.1,
-                        temperature: float = 1.0) -> np.ndarray:
+                        temperature: float = 1.0, fixed: np.ndarray | None = None) -> np.ndarray:
     """Base-layer tokens (K, N) of K independent candidates decoded side by side: one
     `logits_fn(ids (K, N)) -> (K, N, C)` call per step (already guided logits) serves all of
     them. Candidate k draws its noise from `uniforms[k]` only, in the single-sequence order, so
     each row equals :func:`masked_decode` run alone with that stream (every operation below is
-    per row)."""
+    per row).
+
+    ``fixed`` (temporal inpainting, MoMask-style): ``(N,)`` codes, -1 where free; fixed positions
+    hold their code from the start, are never masked (confidence LOCKED) and condition the
+    others; the cosine schedule runs over the free positions only. ``None``: all free (the
+    plain loop, unchanged)."""
     if temperature <= 0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
     kc = len(uniforms)
@@ -79,8 +84,19 @@ def masked_decode_batch(logits_fn: Callable[[np.ndarray], np.ndarray], n_tokens:
         raise ValueError("at least one candidate (one uniform stream) is needed")
     ids = np.full((kc, n_tokens), mask_id, dtype=np.int64)
     scores = np.zeros((kc, n_tokens), dtype=np.float32)
+    n_free = n_tokens
+    if fixed is not None:
+        fixed = np.asarray(fixed, dtype=np.int64).reshape(-1)
+        if fixed.shape != (n_tokens,) or (fixed >= num_codes).any():
+            raise ValueError(f"fixed must be ({n_tokens},) codes in [-1, {num_codes}), got shape {fixed.shape}")
+        keep = fixed >= 0
+        ids[:, keep] = fixed[keep]
+        scores[:, keep] = LOCKED
+        n_free = int((~keep).sum())
+        if n_free == 0:
+            return ids
     k = topk_keep(num_codes, keep_ratio)
-    for n_mask in num_masked_schedule(n_tokens, steps):
+    for n_mask in num_masked_schedule(n_free, steps):
         ranks = np.argsort(np.argsort(scores, axis=-1, kind="stable"), axis=-1, kind="stable")
         is_mask = ranks < n_mask
         ids = np.where(is_mask, mask_id, ids)
@@ -103,11 +119,14 @@ def masked_decode(logits_fn: Callable[[np.ndarray], np.ndarray], n_tokens: int, 
 
 def residual_decode_batch(logits_fn: Callable[[np.ndarray, int], np.ndarray], base: np.ndarray, num_quantizers: int,
                           num_codes: int, uniforms: Sequence[UniformFn], keep_ratio: float = 0.1,
-                          temperature: float = 1.0, layers: int | None = None) -> np.ndarray:
+                          temperature: float = 1.0, layers: int | None = None,
+                          fixed: np.ndarray | None = None) -> np.ndarray:
     """All layers (K, N, Q) of K candidates from their base layers `base` (K, N): layers
     q = 1..`layers` (default Q-1) sampled from `logits_fn(tokens (K, N, Q), q) -> (K, N, C)`, one
     call per layer for all candidates, candidate k drawing from `uniforms[k]`; layers above are
-    -1 ("not used": the decoder, trained with quantiser dropout, decodes from the layers present)."""
+    -1 ("not used": the decoder, trained with quantiser dropout, decodes from the layers present).
+    ``fixed`` ``(N, Q)``: positions whose row has a code >= 0 in layer 1 keep their fixed residual
+    codes (temporal inpainting); sampling still runs for every position, in the same order."""
     base = np.asarray(base)
     if base.ndim != 2 or base.shape[0] != len(uniforms):
         raise ValueError(f"base must be (K, N) with K = {len(uniforms)} uniform streams, got shape {base.shape}")
@@ -118,9 +137,17 @@ def residual_decode_batch(logits_fn: Callable[[np.ndarray, int], np.ndarray], ba
     tokens = np.full((kc, n, num_quantizers), -1, dtype=np.int64)
     tokens[:, :, 0] = base
     k = topk_keep(num_codes, keep_ratio)
+    keep = None
+    if fixed is not None:
+        fixed = np.asarray(fixed, dtype=np.int64)
+        if fixed.shape != (n, num_quantizers):
+            raise ValueError(f"fixed must be ({n}, {num_quantizers}), got shape {fixed.shape}")
+        keep = fixed[:, 1] >= 0 if num_quantizers > 1 else np.zeros(n, bool)
     for q in range(1, layers + 1):
         logits = logits_fn(tokens, q)
         tokens[:, :, q] = filtered_sample(logits, k, temperature, gumbel(_stacked_uniform(uniforms, (n, num_codes))))
+        if keep is not None and keep.any():
+            tokens[:, keep, q] = fixed[keep, q]
     return tokens
 
 

@@ -4,8 +4,46 @@ Works for any character (a dog, a bird, a toy): nothing here knows what a body l
 user says where the 10 cue joints are on one or more keyframes (:mod:`anyact_runtime.keypoints`)
 and every point is followed by pyramidal Lucas-Kanade optical flow (``cv2.calcOpticalFlowPyrLK``).
 
-Algorithm (:func:`track_keypoints`)
------------------------------------
+The patch tracker (``TrackerParams.method = "patch"``, the default since issue 11)
+--------------------------------------------------------------------------------
+Per clicked point, every step:
+
+* **Median flow**: a ``patch_grid`` x ``patch_grid`` grid of features around the point (half
+  side ``radius``: a share of the character's size from the keyframe, bigger on root and head
+  than on limbs), re-seeded on the point every step, is tracked by pyramidal LK forward and
+  backward, both from the old positions and from the constant-velocity prediction; features
+  whose forward-backward error exceeds ``feature_fb`` are dropped, the better half (by that
+  error) gives a centre-weighted median displacement; the point's own track is a second
+  candidate; the candidate whose 15 px patch matches the old one best wins.
+* **Dense fallback**: with fewer than ``min_good`` good features (no texture) the point moves
+  with the median DIS dense flow (OpenCV, ``PRESET_FAST``) around it, if that flow is
+  forward-backward consistent (``dense_fb``); such steps get a lower confidence.
+* **Motion model**: a step faster than ``max_speed`` of the short side per frame or more than
+  ``gate_factor * radius`` off the constant-velocity prediction is rejected; a point at (or
+  heading out of) the image edge is lost.
+* **Appearance**: the best NCC with the keyframe patch (all rotations, +-2 px) or a recent patch
+  (refreshed every ``refresh`` confident steps while the keyframe patch still matches
+  ``refresh_min``): below ``patch_ncc`` or a sudden drop of ``patch_drop`` the joint is masked
+  in that frame ("weak") and lost after ``patience`` weak frames in a row.
+* **Lost and recovered**: a lost point coasts with the median motion of the tracked points (or
+  the dense flow) and is searched for every frame (keyframe patch, every rotation,
+  ``cv2.matchTemplate`` around the coasting position); where it matches ``reacquire`` it is
+  re-acquired (confirmed by the next ``patience`` steps before it counts again). A point that
+  left the frame is searched for once its coasting position is back inside.
+* **Confidence** per joint and frame (``TrackStats.confidence``): feature share x appearance,
+  blended like the positions; joints below ``min_confidence`` are masked.
+* **Root fallback** (``root_fallback``): where the root is masked but other joints are tracked,
+  it is estimated from them (each joint's offset to the root at the nearest frame where both
+  were tracked; ``TrackStats.root_estimated``), so the cue's normalisation, which blanks every
+  frame without a root, keeps frames whose head and limbs are tracked.
+
+Measured before/after in ``results/tracking.md`` (``python -m anyact_export.eval_tracking``).
+Honestly: on real low-contrast footage (a tan dog on a grey carpet) the patch tracker keeps
+most joints *valid*, but points can slide onto the carpet or the other leg (errors of tens of
+pixels against by-eye keyframes); more keyframes shorten how far that goes.
+
+The single-pixel tracker (``method = "point"``, issue 5)
+-------------------------------------------------------
 * **Frames**: the output grid ``0, stride, 2 * stride, ...`` plus every keyframe's frame (a
   keyframe off the grid is tracked to its neighbours; it is not an output frame). Each frame is
   converted to grey and, if its shorter side exceeds ``max_short_side`` (480), downscaled with
@@ -93,6 +131,25 @@ class TrackerParams:
     ncc_drop: float | None = 0.2  # lost if NCC falls this far below its running average in one step
     disagreement: float = 8.0     # forward/backward tracks farther apart: the nearer keyframe wins
     buffer_mb: float = 256.0      # RAM for the backward pass' frames; beyond it a temp file
+    # ---- the patch tracker (method "patch"); "point" is the single-pixel tracker of issue 5 ----
+    method: str = "patch"         # "patch" (median flow, dense fallback, re-acquisition) or "point"
+    patch_grid: int = 5           # features per point: a patch_grid x patch_grid grid, re-seeded every step
+    patch_radius: float | None = None   # half side of the grid (None: from the keyframe, per joint)
+    feature_fb: float = 2.0       # a feature whose forward-backward error is larger is dropped
+    min_good: int = 4             # fewer good features: the patch has no evidence (then dense flow)
+    dense_fallback: bool = True   # DIS dense flow where the patch has too little texture
+    dense_fb: float = 2.0         # its forward-backward error limit
+    max_speed: float = 0.25       # motion model: at most this share of the short side per frame
+    gate_factor: float = 3.0      # ... and at most gate_factor * radius off the constant-velocity prediction
+    patch_ncc: float = 0.3        # masked below this appearance score (keyframe or recent template) ...
+    patch_drop: float | None = 0.3  # ... or this far below its running average (a point being covered)
+    patience: int = 2             # lost after more than this many weak frames in a row
+    refresh: int = 2              # the recent template is refreshed every `refresh` confident steps ...
+    refresh_min: float = 0.5      # ... where the keyframe template still matches this well (no drift)
+    reacquire: float | None = 0.8  # a lost point is re-acquired where the keyframe patch matches this well
+    reacquire_radius: float = 0.12  # ... searched within this share of the short side of its coasting position
+    min_confidence: float = 0.1   # joints below this confidence are masked
+    root_fallback: bool = True    # estimate a lost root from the other joints' tracks
 
     def __post_init__(self) -> None:
         for name in ("win_size", "pred_win", "ncc_patch"):
@@ -103,6 +160,10 @@ class TrackerParams:
             raise ValueError(f"need 0 <= pred_level <= max_level <= 8, got {self.pred_level}, {self.max_level}")
         if self.max_short_side is not None and self.max_short_side < 32:
             raise ValueError(f"max_short_side must be >= 32 or None, got {self.max_short_side}")
+        if self.method not in ("patch", "point"):
+            raise ValueError(f"method must be 'patch' or 'point', got {self.method!r}")
+        if self.patch_grid < 2 or self.min_good < 1:
+            raise ValueError("patch_grid must be >= 2 and min_good >= 1")
         if not (self.fb_threshold > 0 and self.border >= 0 and self.disagreement > 0
                 and self.buffer_mb >= 0 and self.ncc_search >= 0):
             raise ValueError("fb_threshold and disagreement must be > 0; border, buffer_mb, ncc_search >= 0")
@@ -131,6 +192,10 @@ class TrackStats:
     scale: float
     buffer: str
     keyframes: int
+    confidence: np.ndarray | None = None       # (N, 10) per output frame and joint, 0 where masked
+    root_estimated: np.ndarray | None = None   # (N,) frames whose root comes from the other joints
+    recovered: dict | None = None              # per joint, how often a lost track was re-acquired
+    method: str = "patch"
 
     @property
     def mean_valid_share(self) -> float:
@@ -251,8 +316,9 @@ class _LK:
             out[k] = float(np.abs(self.patch(img0, p0[k]) - self.patch(img1, p1[k])).mean())
         return out
 
-    def inside(self, pts: np.ndarray) -> np.ndarray:
-        b = self.p.border
+    def inside(self, pts: np.ndarray, extra=0.0) -> np.ndarray:
+        """Points at least ``border`` (+ ``extra``, per point or one value) px inside the image."""
+        b = self.p.border + np.asarray(extra, np.float64)
         x, y = pts[:, 0], pts[:, 1]
         # OpenCV pixel centres are integers: the image spans [-0.5, w - 0.5] x [-0.5, h - 0.5]
         return (np.isfinite(pts).all(1) & (x >= b - 0.5) & (y >= b - 0.5)
@@ -305,6 +371,306 @@ class _LK:
         return lost
 
 
+# ----------------------------------------------------------------------------------------------
+# the patch tracker (method "patch", the default): median flow around every point
+# ----------------------------------------------------------------------------------------------
+
+class _PatchState(_State):
+    """A pass of the patch tracker: ``_State`` plus per joint a confidence, a coasting position
+    for lost joints (where re-acquisition searches), frames since lost, a recent template and the
+    patch radius."""
+
+    def __init__(self, radius: np.ndarray):
+        super().__init__()
+        self.conf = np.zeros(_NJ)
+        self.coast = np.full((_NJ, 2), np.nan)
+        self.lost_for = np.zeros(_NJ, np.int64)
+        self.recent: list = [None] * _NJ
+        self.age = np.zeros(_NJ, np.int64)
+        self.radius = np.asarray(radius, np.float64)
+        self.recovered = np.zeros(_NJ, np.int64)
+        self.weak = np.zeros(_NJ, np.int64)
+        self.kf_score = np.ones(_NJ)
+        self.confirm = np.zeros(_NJ, np.int64)
+
+
+class _Patch(_LK):
+    """One step of the patch tracker (module docstring, "the patch tracker")."""
+
+    def __init__(self, p: TrackerParams, shape: tuple[int, int]):
+        super().__init__(p, shape)
+        g = np.linspace(-1.0, 1.0, p.patch_grid)
+        gx, gy = np.meshgrid(g, g)
+        self.grid = np.stack([gx.ravel(), gy.ravel()], axis=1)            # unit offsets (G, 2)
+        self.gw = np.exp(-0.5 * (np.linalg.norm(self.grid, axis=1) / 0.6) ** 2)  # centre weights
+        self.centre = int(np.argmin(np.linalg.norm(self.grid, axis=1)))
+        self.short = float(min(shape))
+        self._dis = None
+        self._flow: dict = {}
+        self.why: dict[str, int] = {}   # why points were lost: texture, speed, jump, border, appearance
+
+    # ---- dense flow (lazy, once per step) -----------------------------------------------------
+    def flow(self, img0: np.ndarray, img1: np.ndarray, key: str) -> np.ndarray:
+        if key not in self._flow:
+            if self._dis is None:
+                self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+            a, b = (img0, img1) if key == "f" else (img1, img0)
+            self._flow[key] = self._dis.calc(a, b, None)
+        return self._flow[key]
+
+    def _flow_at(self, flow: np.ndarray, pt: np.ndarray, r: float) -> np.ndarray:
+        h, w = flow.shape[:2]
+        x0, x1 = int(max(0, np.floor(pt[0] - r))), int(min(w, np.ceil(pt[0] + r) + 1))
+        y0, y1 = int(max(0, np.floor(pt[1] - r))), int(min(h, np.ceil(pt[1] + r) + 1))
+        if x1 <= x0 or y1 <= y0:
+            return np.zeros(2)
+        return np.median(flow[y0:y1, x0:x1].reshape(-1, 2), axis=0).astype(np.float64)
+
+    def dense(self, img0, img1, pt: np.ndarray, r: float) -> tuple[np.ndarray, float]:
+        """DIS flow estimate of the point's motion: new position and its forward-backward error."""
+        d = self._flow_at(self.flow(img0, img1, "f"), pt, r)
+        q = pt + d
+        back = self._flow_at(self.flow(img0, img1, "b"), q, r)
+        return q, float(np.linalg.norm(d + back))
+
+    # ---- appearance ---------------------------------------------------------------------------
+    def template(self, gray: np.ndarray, pt: np.ndarray) -> np.ndarray | None:
+        t = super().template(gray, pt)
+        return t
+
+    def recent_template(self, gray: np.ndarray, pt: np.ndarray) -> np.ndarray | None:
+        t = _unit_rows(self.patch(gray, pt).reshape(1, -1))
+        return t if np.abs(t).sum() > 0 else None
+
+    def score(self, gray: np.ndarray, pt: np.ndarray, state: _PatchState, j: int) -> float:
+        """Appearance: the best of the keyframe template and the recent one (``state.kf_score``
+        keeps the keyframe template's, which gates refreshing the recent one)."""
+        a = self.appearance(gray, pt, state.templates[j])
+        state.kf_score[j] = a
+        if state.recent[j] is not None:
+            a = max(a, self.appearance(gray, pt, state.recent[j]))
+        return a
+
+    def anchor(self, state: _PatchState, j: int, gray: np.ndarray, pt: np.ndarray) -> None:
+        super().anchor(state, j, gray, pt)
+        state.conf[j] = 1.0
+        state.coast[j] = pt
+        state.lost_for[j] = 0
+        state.recent[j] = None
+        state.age[j] = 0
+        state.weak[j] = 0
+
+    # ---- one point's patch ---------------------------------------------------------------------
+    def _patch_step(self, img0, img1, p0: np.ndarray, shift: np.ndarray, r: np.ndarray):
+        """Median flow of every point's grid of features: (new positions (K, 2), good share (K,),
+        residual (K,)) for the plain and the predicted hypothesis, the better one per point."""
+        p = self.p
+        k, g = len(p0), len(self.grid)
+        feats = (p0[:, None, :] + self.grid[None] * r[:, None, None]).reshape(-1, 2)
+        best_pos, best_share, best_res = p0.copy(), np.zeros(k), np.full(k, np.inf)
+        hyps = [(None, p.max_level, p.win_size)]
+        if np.any(np.linalg.norm(shift, axis=1) > 0.25):
+            hyps.append((np.repeat(shift, g, axis=0), max(1, p.pred_level), p.pred_win))
+        for guess, level, win in hyps:
+            f1, ok = self._lk(img0, img1, feats, None if guess is None else feats + guess, level, win)
+            back, okb = self._lk(img1, img0, f1, None if guess is None else f1 - guess, level, win)
+            fb = np.where(ok & okb, np.linalg.norm(back - feats, axis=1), np.inf).reshape(k, g)
+            disp = (f1 - feats).reshape(k, g, 2)
+            good = fb <= p.feature_fb
+            for i in range(k):
+                gi = good[i]
+                n = int(gi.sum())
+                if n < p.min_good:
+                    continue
+                # median-flow: the better half by forward-backward error, centre-weighted median
+                sel = gi & (fb[i] <= np.median(fb[i][gi]))
+                w = self.gw[sel]
+                cands = [np.array([_weighted_median(disp[i, sel, 0], w), _weighted_median(disp[i, sel, 1], w)])]
+                if gi[self.centre]:  # the point's own track: wins where the patch is half background
+                    cands.append(disp[i, self.centre])
+                ref = self.patch(img0, p0[i])
+                for d in cands:
+                    q = p0[i] + d
+                    res = float(np.abs(ref - self.patch(img1, q)).mean())
+                    if res < best_res[i]:
+                        best_pos[i], best_share[i], best_res[i] = q, n / g, res
+        return best_pos, best_share, best_res
+
+    def step(self, img0: np.ndarray, img1: np.ndarray, state: _PatchState, gap: float) -> np.ndarray:
+        """Move the live points; coast and try to re-acquire the lost ones; returns the mask of
+        the points lost in this step (confidences in ``state.conf``)."""
+        p = self.p
+        self._flow = {}
+        lost = np.zeros(_NJ, bool)
+        idx = np.flatnonzero(state.alive)
+        moved = np.zeros((_NJ, 2))
+        if idx.size:
+            p0 = state.pts[idx]
+            shift = state.vel[idx] * gap
+            r = state.radius[idx]
+            p1, share, _ = self._patch_step(img0, img1, p0, shift, r)
+            ok = share > 0
+            src_dense = np.zeros(len(idx), bool)
+            if p.dense_fallback:
+                for k in np.flatnonzero(~ok):
+                    q, fb = self.dense(img0, img1, p0[k], r[k])
+                    if fb <= p.dense_fb:
+                        p1[k], ok[k], src_dense[k] = q, True, True
+            # the motion model: no impossible jumps
+            disp = p1 - p0
+            dev = np.linalg.norm(disp - shift, axis=1)
+            too_fast = np.linalg.norm(disp, axis=1) > p.max_speed * self.short * gap
+            jump = dev > p.gate_factor * r + np.linalg.norm(shift, axis=1)
+            for why, bad_ in (("texture", ~ok), ("speed", ok & too_fast), ("jump", ok & ~too_fast & jump),
+                              ("border", ok & ~too_fast & ~jump & ~self.inside(p1, 0.5 * r))):
+                self.why[why] = self.why.get(why, 0) + int(bad_.sum())
+            # leaving the frame: lost once the point, or where it is heading, is at the edge
+            near_edge = ~self.inside(p1, 0.5 * r) | ~self.inside(p1 + 0.5 * (p1 - p0), 0.0)
+            ok &= ~too_fast & ~jump & ~near_edge
+            conf = np.zeros(len(idx))
+            for k in np.flatnonzero(ok):
+                j = idx[k]
+                a = self.score(img1, p1[k], state, j) if p.ncc_threshold is not None else 1.0
+                drop = p.patch_drop is not None and a < state.score[j] - p.patch_drop
+                if a < p.patch_ncc or drop:
+                    # weak appearance: masked in this frame; lost only if it stays weak
+                    state.weak[j] += 1
+                    if state.weak[j] > p.patience:
+                        why = "appearance_drop" if a >= p.patch_ncc else "appearance"
+                        self.why[why] = self.why.get(why, 0) + 1
+                        ok[k] = False
+                    continue
+                state.weak[j] = 0
+                state.score[j] = 0.7 * state.score[j] + 0.3 * a
+                if state.confirm[j] > 0:  # just re-acquired: not yet trusted
+                    state.confirm[j] -= 1
+                    continue
+                ev = 0.6 if src_dense[k] else min(1.0, share[k] / 0.5)
+                conf[k] = float(np.clip(ev * np.clip((a - 0.2) / 0.6, 0.05, 1.0), 0.0, 1.0))
+            good, bad = idx[ok], idx[~ok]
+            moved[good] = p1[ok] - p0[ok]
+            state.vel[good] = 0.5 * state.vel[good] + 0.5 * (p1[ok] - p0[ok]) / gap
+            state.pts[good] = p1[ok]
+            state.conf[good] = conf[ok]
+            state.coast[good] = p1[ok]
+            state.age[good] += 1
+            for j in good:  # the recent template follows slow changes of appearance
+                if (state.age[j] % p.refresh == 0 and state.conf[j] >= 0.5 and state.weak[j] == 0
+                        and state.kf_score[j] >= p.refresh_min):
+                    state.recent[j] = self.recent_template(img1, state.pts[j])
+            state.alive[bad] = False
+            state.conf[bad] = 0.0
+            state.coast[bad] = np.where(near_edge[~ok, None], p1[~ok] + (p1[~ok] - p0[~ok]), p0[~ok] + shift[~ok])
+            state.lost_for[bad] = 0
+            lost[bad] = True
+        # lost points: coast with the body (or the dense flow) and search for them
+        body = np.median(moved[state.alive], axis=0) if state.alive.any() else None
+        for j in np.flatnonzero(~state.alive & np.isfinite(state.coast).all(1)):
+            if lost[j]:
+                continue
+            if body is not None:
+                state.coast[j] = state.coast[j] + body
+            elif p.dense_fallback:
+                state.coast[j] = state.coast[j] + self._flow_at(self.flow(img0, img1, "f"), state.coast[j],
+                                                                state.radius[j])
+            state.lost_for[j] += 1
+            # a point that left the frame is searched for only once its coasting position is back inside
+            if (p.reacquire is not None and state.templates[j] is not None
+                    and self.inside(state.coast[j][None], state.radius[j])[0]):
+                self._reacquire(img1, state, j)
+        return lost
+
+    def _reacquire(self, gray: np.ndarray, state: _PatchState, j: int) -> None:
+        p = self.p
+        s = p.ncc_patch
+        c = state.coast[j]
+        rad = min(p.reacquire_radius * self.short, 2.0 * state.radius[j] + 2.0 * state.lost_for[j] + s)
+        half = int(np.ceil(rad)) + s // 2
+        region = cv2.getRectSubPix(gray, (2 * half + 1, 2 * half + 1), (float(c[0]), float(c[1]))).astype(np.float32)
+        rows = state.templates[j]
+        best, at = -1.0, None
+        for a in range(len(rows)):  # the keyframe patch in every rotation
+            t = rows[a].reshape(s, s).astype(np.float32)
+            res = cv2.matchTemplate(region, t, cv2.TM_CCOEFF_NORMED)
+            _, mx, _, loc = cv2.minMaxLoc(res)
+            if mx > best:
+                best, at = mx, loc
+        if best < p.reacquire or at is None:
+            return
+        q = np.array([c[0] - half + s // 2 + at[0], c[1] - half + s // 2 + at[1]], np.float64)
+        if not self.inside(q[None], state.radius[j])[0]:
+            return
+        state.pts[j] = q
+        state.alive[j] = True
+        state.vel[j] = 0.0
+        state.conf[j] = float(np.clip((best - 0.2) / 0.6, 0.05, 1.0)) * 0.8
+        state.score[j] = best
+        state.coast[j] = q
+        state.lost_for[j] = 0
+        state.recovered[j] += 1
+        state.weak[j] = 0
+        state.conf[j] = 0.0  # confirmed by the next steps' appearance before it counts
+        state.confirm[j] = p.patience
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    o = np.argsort(x)
+    cw = np.cumsum(w[o])
+    return float(x[o][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+def _patch_radius(kfs: list[Keyframe], sx: float, sy: float, tsize: tuple[int, int], p: TrackerParams) -> np.ndarray:
+    """Per joint, the half side of its feature grid (tracking px): a share of the character's
+    size (the median distance of the first keyframe's points to their centre), smaller on limbs."""
+    if p.patch_radius is not None:
+        return np.full(_NJ, float(p.patch_radius))
+    kf = max(kfs, key=lambda k: len(k.points))
+    pts = np.array([[x * sx, y * sy] for x, y in kf.points.values()])
+    size = float(np.median(np.linalg.norm(pts - pts.mean(0), axis=1))) if len(pts) >= 2 else 0.0
+    if size < 4.0:
+        size = 0.15 * min(tsize)
+    share = np.array([0.3, 0.2] + [0.07] * (_NJ - 2))   # the trunk is big and often poorly textured
+    return np.clip(share * size, 4.0, np.array([24.0, 20.0] + [16.0] * (_NJ - 2)))
+
+
+def _root_fallback(joints: np.ndarray, mask: np.ndarray, conf: np.ndarray, fps: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where the root is masked but other joints are valid, estimate it from them: each valid
+    joint k votes ``joint_k(t) - offset_k``, its offset to the root at the nearest frame where both
+    were tracked, weighted by its confidence, its part (head and knees steadier than wrists) and
+    how far away in time that frame is. Returns joints, mask, conf and the estimated frames."""
+    m = len(joints)
+    est = np.zeros(m, bool)
+    root_ok = mask[:, 0].copy()
+    if root_ok.all() or not root_ok.any():
+        return joints, mask, conf, est
+    part_w = np.array([0.0, 1.0, 0.7, 0.5, 0.7, 0.5, 1.0, 0.6, 1.0, 0.6])
+    t = np.arange(m)
+    num, den = np.zeros((m, 2)), np.zeros(m)
+    for k in range(1, _NJ):
+        both = root_ok & mask[:, k]
+        if not both.any():
+            continue
+        where = np.flatnonzero(both)
+        pos = np.searchsorted(where, t)
+        lo = where[np.clip(pos - 1, 0, len(where) - 1)]
+        hi = where[np.clip(pos, 0, len(where) - 1)]
+        near = np.where(np.abs(t - lo) <= np.abs(hi - t), lo, hi)
+        off = joints[near, k] - joints[near, 0]
+        w = part_w[k] * conf[:, k] / (1.0 + np.abs(t - near) / max(fps, 1.0))
+        use = mask[:, k] & ~root_ok
+        num[use] += w[use, None] * (joints[use, k] - off[use])
+        den[use] += w[use]
+    est = ~root_ok & (den > 1e-6)
+    joints = joints.copy()
+    mask = mask.copy()
+    conf = conf.copy()
+    joints[est, 0] = num[est] / den[est, None]
+    mask[est, 0] = True
+    conf[est, 0] = np.clip(0.5 * den[est] / (den[est] + 1.0), 0.05, 0.5)
+    return joints, mask, conf, est
+
+
 def _prepare(frame: np.ndarray, tsize: tuple[int, int]) -> np.ndarray:
     gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     if (gray.shape[1], gray.shape[0]) != tsize:
@@ -328,7 +694,8 @@ def _as_keyframes(keyframes, info: VideoInfo) -> list[Keyframe]:
 
 def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                     params: TrackerParams = TrackerParams(), max_seconds: float | None = MAX_SECONDS,
-                    return_stats: bool = False, progress=None) -> Cue | tuple[Cue, TrackStats]:
+                    return_stats: bool = False, progress=None, start_frame: int = 0,
+                    end_frame: int | None = None) -> Cue | tuple[Cue, TrackStats]:
     """Track user keypoints through a video; returns the sparse 2D :class:`Cue`.
 
     ``keyframes``: a keypoint JSON path, a keypoint dict, or ``list[Keyframe]`` (validated
@@ -339,6 +706,9 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     The cue is in original pixels, ``size`` = the video's ``(width, height)``, masked where a
     point is not tracked. With ``return_stats``, returns ``(cue, TrackStats)``. ``progress``: a
     :class:`~anyact_runtime.progress.Progress` (one bar over both passes).
+    ``start_frame`` / ``end_frame``: track only the video frames ``[start_frame, end_frame)``
+    (cue frame ``i`` is then video frame ``start_frame + i * stride``); keyframes outside are
+    not used (a :class:`TrackingError` if none is left).
 
     Raises :class:`~anyact_runtime.video.VideoError` (bad video or stride),
     :class:`~anyact_runtime.keypoints.KeypointError` (bad keypoints) or :class:`TrackingError`.
@@ -348,6 +718,18 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     info = probe(video_path, max_seconds=max_seconds)
     stride = check_stride(stride, info.frame_count)
     kfs = _as_keyframes(keyframes, info)
+    stop_frame = info.frame_count if end_frame is None else int(end_frame)
+    if not 0 <= int(start_frame) < stop_frame <= info.frame_count:
+        raise TrackingError(f"{video_path}: frames [{start_frame}, {stop_frame}) are not a stretch of the video's "
+                            f"{info.frame_count} frames")
+    start_frame = int(start_frame)
+    if start_frame or stop_frame < info.frame_count:
+        inside = [k for k in kfs if start_frame <= k.frame < stop_frame]
+        if not inside:
+            raise TrackingError(f"{video_path}: no keyframe lies in the chosen stretch (video frames {start_frame}-"
+                                f"{stop_frame - 1}; keyframes at " + ", ".join(str(k.frame) for k in kfs)
+                                + "): click the joints on a frame inside it")
+        kfs = inside
     p = params
     w, h = info.width, info.height
     scale = 1.0
@@ -355,10 +737,15 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         scale = p.max_short_side / min(w, h)
     tsize = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
     sx, sy = tsize[0] / w, tsize[1] / h
-    lk = _LK(p, (tsize[1], tsize[0]))
+    patch = p.method == "patch"
+    lk = (_Patch if patch else _LK)(p, (tsize[1], tsize[0]))
+    radius = _patch_radius(kfs, sx, sy, tsize, p)
+
+    def new_state():
+        return _PatchState(radius) if patch else _State()
 
     kf_frames = [k.frame for k in kfs]
-    frames = sorted(set(range(0, info.frame_count, stride)) | set(kf_frames))
+    frames = sorted(set(range(start_frame, stop_frame, stride)) | set(kf_frames))
     pos_of = {f: i for i, f in enumerate(frames)}
     kf_at = {k.frame: k for k in kfs}
     last_bwd = max((f for f in kf_frames if f > frames[0]), default=None)
@@ -371,7 +758,8 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                 lk.anchor(state, CUE_JOINT_NAMES.index(name), gray, np.array([x * sx - 0.5, y * sy - 0.5]))
 
     m = len(frames)
-    tracks = {d: (np.full((m, _NJ, 2), np.nan), np.zeros((m, _NJ), bool)) for d in ("fwd", "bwd")}
+    tracks = {d: (np.full((m, _NJ, 2), np.nan), np.zeros((m, _NJ), bool), np.zeros((m, _NJ)))
+              for d in ("fwd", "bwd")}
     lost_count = np.zeros(_NJ, np.int64)
     steps = 0
     buf = _FrameBuffer(n_buf, (tsize[1], tsize[0]), p.buffer_mb * 2 ** 20)
@@ -380,8 +768,8 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     tick = bar.__enter__()
     try:
         # ---- forward pass: stream the video once ---------------------------------------------
-        state, prev, read = _State(), None, 0
-        xy, valid = tracks["fwd"]
+        state, prev, read = new_state(), None, 0
+        xy, valid, cf = tracks["fwd"]
         for pos, (_, frame) in enumerate(iter_frames(video_path, frames=frames, info=info)):
             gray = _prepare(frame, tsize)
             if prev is not None:
@@ -389,6 +777,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                 steps += 1
             anchor(state, pos, gray)
             xy[pos], valid[pos] = state.pts, state.alive
+            cf[pos] = state.conf if patch else state.alive
             if pos < n_buf:
                 buf.data[pos] = gray
             prev, read = gray, pos + 1
@@ -399,11 +788,12 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                 raise TrackingError(f"{video_path}: keyframe frame {missing[0]} could not be read "
                                     f"(the video ends after frame {frames[read - 1]})")
             frames, m = frames[:read], read
-            tracks = {d: (a[:m], b[:m]) for d, (a, b) in tracks.items()}
+            tracks = {d: (a[:m], b[:m], c[:m]) for d, (a, b, c) in tracks.items()}
 
         # ---- backward pass: from the last keyframe down to the first frame, from the buffer ---
-        state, prev = _State(), None
-        xy, valid = tracks["bwd"]
+        recovered = state.recovered.copy() if patch else np.zeros(_NJ, np.int64)
+        state, prev = new_state(), None
+        xy, valid, cf = tracks["bwd"]
         for pos in range(n_buf - 1, -1, -1):
             gray = np.asarray(buf.data[pos])
             if prev is not None:
@@ -411,16 +801,25 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                 steps += 1
             anchor(state, pos, gray)
             xy[pos], valid[pos] = state.pts, state.alive
+            cf[pos] = state.conf if patch else state.alive
             prev = gray
             tick()
         buffer_kind = buf.kind
+        if patch:
+            recovered += state.recovered
     finally:
         bar.__exit__(None, None, None)
         buf.close()
 
-    joints, mask = _combine(frames, kfs, tracks, p.disagreement, sx, sy)
-    grid = np.array([f % stride == 0 for f in frames])
-    joints, mask = joints[grid], mask[grid]
+    joints, mask, conf = _combine(frames, kfs, tracks, p.disagreement, sx, sy, return_conf=True)
+    if patch:
+        mask &= conf >= p.min_confidence
+    grid = np.array([(f - start_frame) % stride == 0 for f in frames])
+    joints, mask, conf = joints[grid], mask[grid], conf[grid]
+    est = np.zeros(len(joints), bool)
+    if patch and p.root_fallback:
+        joints, mask, conf, est = _root_fallback(joints, mask, conf, info.fps / stride)
+    conf = np.where(mask, conf, 0.0)
     if not mask.any():
         raise TrackingError(f"{video_path}: every keypoint was lost before reaching an output frame "
                             f"(stride {stride}); put a keyframe on a frame that is a multiple of "
@@ -436,16 +835,20 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         lost={nm: int(lost_count[j]) for j, nm in enumerate(CUE_JOINT_NAMES)},
         num_frames=cue.num_frames, steps=steps, seconds=seconds,
         fps=cue.num_frames / seconds if seconds > 0 else float("inf"), scale=float(sx),
-        buffer=buffer_kind, keyframes=len(kfs))
+        buffer=buffer_kind, keyframes=len(kfs), confidence=conf.astype(np.float32), root_estimated=est,
+        recovered={nm: int(recovered[j]) for j, nm in enumerate(CUE_JOINT_NAMES)}, method=p.method)
     return cue, stats
 
 
 def _combine(frames: list[int], kfs: list[Keyframe], tracks: dict, disagreement: float,
-             sx: float, sy: float) -> tuple[np.ndarray, np.ndarray]:
+             sx: float, sy: float, return_conf: bool = False):
     """Blend the forward and backward tracks (module docstring); returns original-pixel joints
-    ``(M, 10, 2)`` and the mask ``(M, 10)`` over ``frames``."""
-    fwd, fwd_ok = tracks["fwd"]
-    bwd, bwd_ok = tracks["bwd"]
+    ``(M, 10, 2)`` and the mask ``(M, 10)`` over ``frames`` (and, with ``return_conf``, the
+    blended confidence ``(M, 10)``: 1 on keyframes; tracks given as ``(xy, ok)`` count 1 where ok)."""
+    fwd, fwd_ok = tracks["fwd"][:2]
+    bwd, bwd_ok = tracks["bwd"][:2]
+    cf = tracks["fwd"][2] if len(tracks["fwd"]) > 2 else fwd_ok.astype(float)
+    cb = tracks["bwd"][2] if len(tracks["bwd"]) > 2 else bwd_ok.astype(float)
     t = np.asarray(frames, dtype=np.float64)[:, None]
     m = len(frames)
     prev_a = np.full((m, _NJ), -np.inf)   # frame of the joint's keyframe at or before t
@@ -472,4 +875,10 @@ def _combine(frames: list[int], kfs: list[Keyframe], tracks: dict, disagreement:
     value = np.where((apart & ~nearer_fwd)[..., None], b, value)
     out = np.stack([(value[..., 0] + 0.5) / sx, (value[..., 1] + 0.5) / sy], axis=-1)
     out = np.where(exact[..., None], exact_xy, out)
-    return out, fwd_ok | bwd_ok | exact
+    if not return_conf:
+        return out, fwd_ok | bwd_ok | exact
+    wf = w_fwd[..., 0]
+    conf = np.where(both, wf * cf + (1.0 - wf) * cb, np.where(fwd_ok, cf, np.where(bwd_ok, cb, 0.0)))
+    conf = np.where(apart & nearer_fwd, cf, np.where(apart & ~nearer_fwd, cb, conf))
+    conf = np.where(exact, 1.0, conf)
+    return out, fwd_ok | bwd_ok | exact, conf

@@ -9,8 +9,15 @@
   ``ROUTER_MIN_SCORE``, and then runs on every frame. Otherwise a :class:`RouterError` says
   which keypoints to click and how.
 
-``extract_cue(video, keypoints=None, path="auto", stride=1)`` -> ``(Cue, info)``; ``info``
-records the path taken, the router's scores and per-joint valid shares.
+``extract_cue(video, keypoints=None, path="auto", stride=1, start=None, end=None,
+allow_sparse=False)`` -> ``(Cue, info)``; ``info`` records the path taken, the router's scores
+and the honesty report (:func:`cue_report`): per joint the valid share and the spans where it was
+lost, the share of the cue that is valid once frames without a root are blanked, and the frames
+where a keyframe would help. Below :data:`MIN_VALID_SHARE` (60 %) valid, :class:`SparseCueError`
+stops the call (naming those frames) unless ``allow_sparse=True``.
+
+``start`` / ``end`` (seconds, see :func:`frame_range`) pick a stretch of the clip: the cue's
+frame 0 is the video frame ``round(start * fps)``; keyframes outside the stretch are not used.
 """
 from __future__ import annotations
 
@@ -22,6 +29,8 @@ from .skeleton import CUE_JOINT_NAMES
 from .video import MAX_SECONDS, check_stride, iter_frames, probe
 
 PATHS = ("auto", "track", "human", "animal")
+MIN_VALID_SHARE = 0.6   # below this share of valid joint-frames, extraction stops (allow_sparse overrides)
+MAX_SUGGESTIONS = 5
 ROUTER_FRAMES = 8
 ROUTER_MIN_SCORE = 0.35
 
@@ -30,6 +39,108 @@ KEYPOINT_HELP = (
     "with any of the 10 joints " + ", ".join(CUE_JOINT_NAMES) + " clicked on one frame (pixels, x right, "
     "y down; several keyframes as a list re-anchor the tracker; schema in docs/keypoints.md), passed as "
     "--keypoints KP.json or keypoints=...")
+
+
+class SparseCueError(AnyActError):
+    """Too little of the extracted cue is valid; ``report`` is :func:`cue_report`'s dict, ``cue``
+    and ``info`` what extraction produced (``allow_sparse=True`` returns them instead)."""
+
+    def __init__(self, message: str, report: dict, cue=None, info: dict | None = None):
+        super().__init__(message)
+        self.report, self.cue, self.info = report, cue, info
+
+
+def frame_range(info, start: float | None = None, end: float | None = None) -> tuple[int, int]:
+    """``start`` / ``end`` in seconds (None: the clip's start / end) -> video frames
+    ``[first, stop)``: ``first = round(start * fps)``, ``stop = round(end * fps)`` (at most the
+    frame count). Raises :class:`AnyActError` unless ``0 <= start < end <= duration`` and the
+    stretch holds at least 2 frames."""
+    import math
+    import numbers
+    dur = info.frame_count / info.fps
+    vals = {}
+    for name, v in (("start", start), ("end", end)):
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            raise AnyActError(f"{name} must be a number of seconds, got {v!r}")
+        if v < 0:
+            raise AnyActError(f"{name} must be >= 0 seconds, got {v:g}")
+        if v > dur + 0.5 / info.fps:
+            raise AnyActError(f"{name} = {v:g} s is past the end of the clip ({dur:.2f} s long)")
+        vals[name] = float(v)
+    s0 = vals.get("start", 0.0)
+    e0 = vals.get("end", dur)
+    if e0 <= s0:
+        raise AnyActError(f"end ({e0:g} s) must be after start ({s0:g} s)")
+    first = int(round(s0 * info.fps))
+    stop = min(info.frame_count, int(round(e0 * info.fps))) if "end" in vals else info.frame_count
+    if stop - first < 2:
+        raise AnyActError(f"the stretch {s0:g}-{e0:g} s holds {max(stop - first, 0)} frame(s) at {info.fps:g} fps; "
+                          f"at least 2 are needed")
+    return first, stop
+
+
+def _spans(bad: np.ndarray) -> list[tuple[int, int]]:
+    """Runs of True in ``bad``: [(first, last)] (inclusive)."""
+    d = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    return [(int(a), int(b) - 1) for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1))]
+
+
+def cue_report(cue: Cue, given=None, first_frame: int = 0, stride: int = 1, video_fps: float | None = None) -> dict:
+    """The honesty report of an extracted cue.
+
+    ``given``: the joints the extraction was asked for (the clicked ones; default: every joint
+    valid somewhere). A joint-frame counts as valid when the joint and that frame's root are
+    valid (the normalisation blanks frames without a root). Returns ``valid_share`` (per given
+    joint, of the raw mask), ``cue_valid_share`` (mean over given joints and frames, root rule
+    applied), ``lost_spans`` (per given joint, ``[first, last]`` video frames where it is not
+    valid), ``weak_spans`` (video frames where less than :data:`MIN_VALID_SHARE` of the given
+    joints are valid) and ``suggest_keyframes`` (the middle frames of the longest weak spans, at
+    most :data:`MAX_SUGGESTIONS`)."""
+    mask = np.asarray(cue.mask, bool)
+    if given is None:
+        given = [n for j, n in enumerate(CUE_JOINT_NAMES) if mask[:, j].any()]
+    gi = [CUE_JOINT_NAMES.index(n) for n in given]
+    eff = mask & mask[:, :1]
+    vf = video_fps if video_fps is not None else cue.fps * stride
+
+    def vframe(i: int) -> int:
+        return int(first_frame + i * stride)
+
+    lost = {}
+    for n, j in zip(given, gi):
+        lost[n] = [[vframe(a), vframe(b)] for a, b in _spans(~eff[:, j])]
+    per_frame = eff[:, gi].mean(1) if gi else np.zeros(len(mask))
+    weak = _spans(per_frame < MIN_VALID_SHARE)
+    longest = sorted(weak, key=lambda ab: (-(ab[1] - ab[0]), ab[0]))[:MAX_SUGGESTIONS]
+    suggest = sorted(vframe((a + b) // 2) for a, b in longest)
+    return {"given": list(given),
+            "valid_share": {n: round(float(mask[:, j].mean()), 3) for n, j in zip(given, gi)},
+            "cue_valid_share": round(float(eff[:, gi].mean()) if gi else 0.0, 3),
+            "lost_spans": lost,
+            "weak_spans": [[vframe(a), vframe(b)] for a, b in weak],
+            "suggest_keyframes": suggest,
+            "suggest_seconds": [round(f / vf, 2) for f in suggest],
+            "first_frame": int(first_frame), "stride": int(stride)}
+
+
+def check_sparse(report: dict, video, allow_sparse: bool, cue=None, info: dict | None = None) -> None:
+    """Raise :class:`SparseCueError` if less than :data:`MIN_VALID_SHARE` of the cue is valid
+    (unless ``allow_sparse``); the message names the joints lost longest and the frames where a
+    keyframe would help."""
+    share = report["cue_valid_share"]
+    if allow_sparse or share >= MIN_VALID_SHARE:
+        return
+    worst = sorted(report["lost_spans"].items(), key=lambda kv: -sum(b - a + 1 for a, b in kv[1]))[:3]
+    lost = "; ".join(f"{n} in frames " + ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in spans[:3])
+                     + (" ..." if len(spans) > 3 else "") for n, spans in worst if spans)
+    where = ", ".join(f"{f} ({t:g} s)" for f, t in zip(report["suggest_keyframes"], report["suggest_seconds"]))
+    raise SparseCueError(
+        f"{video}: only {100 * share:.0f}% of the cue is valid ({100 * MIN_VALID_SHARE:.0f}% needed; lost: {lost}). "
+        f"A keyframe would help at frame(s) {where}: click the joints on those frames (add them to the "
+        f"keypoint file's \"keyframes\", docs/keypoints.md) and re-run, or pass --allow-sparse "
+        f"(allow_sparse=True) to go on with this cue", report, cue, info)
 
 
 class RouterError(AnyActError):
@@ -73,18 +184,23 @@ def route(video, info=None, model_dir=None, heads=None) -> tuple[str, dict]:
 
 
 def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, model_dir=None,
-                max_seconds: float | None = MAX_SECONDS, progress=None) -> tuple[Cue, dict]:
+                max_seconds: float | None = MAX_SECONDS, progress=None, start: float | None = None,
+                end: float | None = None, allow_sparse: bool = False) -> tuple[Cue, dict]:
     """Video (+ optional user keypoints) -> (Cue in the video's pixels, info dict).
 
     ``path``: "auto" (keypoints -> tracking, else the router), "track" (needs keypoints),
-    "human" or "animal" (force one head). ``progress``: a :class:`~anyact_runtime.progress.Progress`."""
+    "human" or "animal" (force one head). ``progress``: a :class:`~anyact_runtime.progress.Progress`.
+    ``start`` / ``end``: the stretch in seconds (:func:`frame_range`). ``info["report"]`` is
+    :func:`cue_report`; under :data:`MIN_VALID_SHARE` valid, :class:`SparseCueError` unless
+    ``allow_sparse``."""
     from .progress import QUIET
     progress = progress or QUIET
     if path not in PATHS:
         raise AnyActError(f"unknown extraction path {path!r}; expected one of {PATHS}")
     check_stride(stride)
     info = probe(video, max_seconds=max_seconds)
-    stride = check_stride(stride, info.frame_count)
+    first, stop = frame_range(info, start, end)
+    stride = check_stride(stride, stop - first)
     if keypoints is not None and path in ("human", "animal"):
         raise AnyActError(f"keypoints were given but path={path!r} forces a learned head: use path='auto' or 'track'")
     if keypoints is not None or path == "track":
@@ -92,8 +208,11 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
             raise AnyActError(f"path 'track' needs keypoints: {KEYPOINT_HELP}")
         from .tracking import track_keypoints
         cue, stats = track_keypoints(video, keypoints, stride=stride, max_seconds=max_seconds, return_stats=True,
-                                     progress=progress)
+                                     progress=progress, start_frame=first, end_frame=stop)
         res = {"path": "track", "tracking_fps": round(float(stats.fps), 1)}
+        given = list(stats.given)
+        if stats.root_estimated is not None:
+            res["root_estimated_share"] = round(float(stats.root_estimated.mean()), 3)
     else:
         from .heads import detect_clip
         heads = _heads(model_dir, None if path == "auto" else (path,))  # a forced head loads alone
@@ -102,16 +221,23 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
         if path == "auto":
             kind, scores = route(video, info, heads=heads)
         fps = info.fps / stride
-        with progress.stage(f"{kind} keypoints", len(range(0, info.frame_count, stride))) as tick:
-            joints, mask, _ = detect_clip(heads[kind], (f for _, f in iter_frames(video, stride, info=info)), fps,
+        with progress.stage(f"{kind} keypoints", len(range(first, stop, stride))) as tick:
+            joints, mask, _ = detect_clip(heads[kind], (f for _, f in iter_frames(video, stride, info=info, start=first,
+                                                                                    stop=stop)), fps,
                                           progress=tick)
         if not mask[:, 0].any():
             raise AnyActError(f"{video}: the root (hips) was never found by the {kind} head, so no cue can be "
                               f"made: {KEYPOINT_HELP}")
         cue = Cue(joints=joints, mask=mask, fps=fps, size=(info.width, info.height))
         res = {"path": kind, "router_scores": scores}
+        given = list(CUE_JOINT_NAMES)
     res["valid_share"] = {n: round(float(v), 3) for n, v in zip(CUE_JOINT_NAMES, cue.mask.mean(0))}
+    if first or stop < info.frame_count:
+        res["video_frames"] = [int(first), int(stop)]
+        res["stretch_seconds"] = [round(first / info.fps, 3), round(stop / info.fps, 3)]
     if not cue.mask[:, 0].any():
         raise AnyActError(f"{video}: the root was never tracked, so no cue can be made: click the root "
                           f"(hips) on a keyframe")
+    res["report"] = cue_report(cue, given, first, stride, info.fps)
+    check_sparse(res["report"], video, allow_sparse, cue, res)
     return cue, res
