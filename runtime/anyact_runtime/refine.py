@@ -24,10 +24,12 @@ Method (numpy, per frame, on the motion's rotations, so bone lengths are kept ex
    penalty on the middle joint's frame-to-frame motion, so it never flips round the circle); knees never bend backwards. The two bones turn
    by shortest arcs; hands keep their local rotation and feet their world rotation (planted feet
    stay flat).
-5. **Feet.** A foot in contact in the generated motion (:func:`~anyact_runtime.features.
-   foot_contacts`, eased over a few frames) keeps its ankle where it is (its knee may still swivel
-   towards the cue); a moving foot's ankle never goes below a planted ankle's height
-   (``ANKLE_FLOOR``). The root is never moved: the cue is root-anchored and says nothing about it.
+5. **Feet and root.** A foot in contact in the generated motion (:func:`~anyact_runtime.features.
+   foot_contacts`, eased over a few frames) keeps its ankle where it was generated (its knee may
+   still swivel towards the cue); a moving foot's ankle never goes below a planted ankle's height
+   (``ANKLE_FLOOR``). From the second pass on, the root moves vertically only, so that each frame's
+   lowest foot joint keeps its generated height (a cue that crouches lowers the hips instead of
+   lifting the feet; smoothed over ``ROOT_SIGMA`` frames); its horizontal track is never changed.
 
 Steps 1-5 run ``iterations`` times (the best view and the scale move as the motion does); then
 each joint's rotation correction is low-passed over time (``CORRECTION_SIGMA`` frames), so the
@@ -54,6 +56,7 @@ __all__ = ["refine_to_cue", "check_strength", "MAX_SPINE_DEG", "CIRCLE_SAMPLES"]
 MAX_SPINE_DEG = 45.0   # the spine turns at most this far towards the head's target
 CIRCLE_SAMPLES = 24    # middle-joint candidates on each limb's IK circle
 MIDDLE_PULL = 0.25     # weight of the generated elbow/knee against the cue's
+ROOT_SIGMA = 1.5        # frames: the Gaussian smoothing of the root's height correction
 CORRECTION_SIGMA = 1.5  # frames: the Gaussian low-pass of the rotation corrections (see below)
 ANKLE_FLOOR = 0.1174   # m: the ankle (Foot joint) height of a planted foot in the skeleton's data
 SMOOTH_PULL = 4.0      # weight of the middle joint's frame-to-frame motion (against flips; Viterbi)
@@ -184,7 +187,7 @@ def _viterbi(unary: np.ndarray, rel: np.ndarray) -> np.ndarray:
 
 
 def refine_to_cue(motion: Motion, cue_joints: np.ndarray, cue_mask: np.ndarray, strength: float = 1.0,
-                  iterations: int = 2, smooth: float = 1.0, views: np.ndarray = JD_VIEWS) -> tuple[Motion, dict]:
+                  iterations: int = 3, smooth: float = 1.0, views: np.ndarray = JD_VIEWS) -> tuple[Motion, dict]:
     """Bend `motion`'s head and limbs towards the normalised cue (see the module docstring).
 
     cue_joints (F, 10, 2) and cue_mask (F, 10) as :func:`anyact_runtime.cue.normalized` gives them,
@@ -228,8 +231,13 @@ def refine_to_cue(motion: Motion, cue_joints: np.ndarray, cue_mask: np.ndarray, 
     con = foot_contacts(wp, motion.fps).reshape(-1, 2, 2).max(axis=2)  # (F, 2): left, right foot
     planted = np.clip(_smooth_weighted(con, np.ones_like(con), 2.5) * 1.5, 0.0, 1.0)
     wvalid = valid[..., None].astype(np.float64)
-    for _ in range(iterations):
+    foot_min0 = p0[:, _FEET, 1].min(axis=1)
+    ones = np.ones((len(root), 1))
+    for it in range(iterations):
         wr, wp = forward_kinematics(rot, root, off)
+        if it:  # the root goes down (or up) so that the lowest foot keeps its generated height
+            root[:, 1] += _smooth_weighted((foot_min0 - wp[:, _FEET, 1].min(axis=1))[:, None], ones, ROOT_SIGMA)[:, 0]
+            wr, wp = forward_kinematics(rot, root, off)
         _, _, right, down, proj, scale = _best_view(wp, cue, valid, views)
         delta2d = _smooth_weighted(cue * scale - proj, wvalid, float(smooth)) * strength
         delta2d[:, 0] = 0.0
@@ -258,8 +266,8 @@ def refine_to_cue(motion: Motion, cue_joints: np.ndarray, cue_mask: np.ndarray, 
             w_t = np.where(valid[:, ce, None], target[:, ce], w_now)
             if leg:  # planted feet stay put; a moving one never goes below a planted ankle's height
                 k = planted[:, 0 if up == J["UpperLeg_L"] else 1, None]
-                w_t = k * w_now + (1 - k) * w_t
-                w_t[:, 1] = np.maximum(w_t[:, 1], np.minimum(w_now[:, 1], ANKLE_FLOOR))
+                w_t = k * p0[:, end] + (1 - k) * w_t
+                w_t[:, 1] = np.maximum(w_t[:, 1], np.minimum(p0[:, end, 1], ANKLE_FLOOR))
             e, w = _two_bone(s, e_t, w_t, e_now, l1, l2, left, leg)
             r_up = rotation_between(world[:, up] @ off[mid], e - s)
             world[:, up] = r_up @ world[:, up]
@@ -274,12 +282,13 @@ def refine_to_cue(motion: Motion, cue_joints: np.ndarray, cue_mask: np.ndarray, 
             # feet keep their world rotation (planted feet stay flat): world[:, end] unchanged
         rot = _to_local(world)
     rot = _low_pass_corrections(motion.rotations, rot, CORRECTION_SIGMA)
+    root_shift = root[:, 1] - motion.root_positions[:, 1]
     out = Motion(rot, root, motion.fps, off.copy())
     wp = out.joints()
     after = _best_view(wp, cue, valid, views)
     report.update(jd_min_after=after[1], view_after=after[0],
                   mean_shift_m=float(np.linalg.norm(wp - p0, axis=-1).mean()),
-                  planted_share=float(con.mean()))
+                  planted_share=float(con.mean()), max_root_shift_m=float(np.abs(root_shift).max()))
     return out, report
 
 
