@@ -52,8 +52,8 @@ LAYERS: list[tuple[str, set[str]]] = [
     ("components", {"text", "heads", "blazepose", "tracking", "vfe", "overlay", "preview"}),
     # the generator: text / cue / video -> Motion
     ("generation", {"generator"}),
-    # the batch server (every module under server/)
-    ("server", {"server", "server.*"}),
+    # the batch server (every module under server/) and `anyact batch` (reuses the server's checks)
+    ("server", {"server", "server.*", "batch"}),
     # entry points: the CLI and the package facade (anyact_runtime/__init__.py)
     ("entry", {"cli", ""}),
 ]

@@ -215,7 +215,7 @@ def run_row(spec: dict) -> dict:
         motion.save_bvh(tmp)
         os.replace(tmp, out)
         return {"row": spec.get("row"), "output": str(out), "frames": int(motion.num_frames),
-                "run_s": round(time.perf_counter() - t0, 3), "pid": os.getpid()}
+                "run_s": round(time.perf_counter() - t0, 3), "pid": os.getpid(), "peak_rss_mb": _peak_rss_mb()}
     except (AnyActError, ValueError, OSError) as e:
         msg = str(e) or type(e).__name__
         if isinstance(e, OSError) and e.filename:
@@ -229,6 +229,17 @@ def run_row(spec: dict) -> dict:
             tmp.unlink()
         except OSError:
             pass
+
+
+def _peak_rss_mb() -> float:
+    """This process's VmHWM (Linux), 0 where /proc is missing."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return round(int(line.split()[1]) / 1024.0, 1)
+    except (OSError, ValueError):
+        pass
+    return 0.0
 
 
 class RowActor:
@@ -345,6 +356,10 @@ def run_batch(manifest: str | Path, *, workers: int | None = None, ray_address: 
                 f.write(json.dumps(rec) + "\n")
     elif fail_path.exists():
         fail_path.unlink()  # a resumed run that fixed every row: no stale failures
+    peaks: dict = {}
+    for d in done:
+        peaks[d["pid"]] = max(peaks.get(d["pid"], 0.0), d.get("peak_rss_mb", 0.0))
+    extra["peak_rss_mb_per_worker"] = sorted(peaks.values())
     return {"manifest": str(manifest), "backend": backend, "rows": len(rows), "done": len(done),
             "skipped": skipped, "failed": len(failed), "failures": str(fail_path) if failed else None,
             "wall_s": round(time.perf_counter() - t0, 3),

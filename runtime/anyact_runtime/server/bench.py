@@ -284,6 +284,131 @@ def _wait_ready(proc: subprocess.Popen, data: Path, workers: int, timeout: float
     raise RuntimeError("bench: the server did not become ready in time")
 
 
+def _mixed_rows(tmp: Path, n: int) -> list[dict]:
+    """``n`` mixed jobs: every third a cue job (a projected procedural figure, 2-3 s), the rest
+    text jobs of 2-4 s."""
+    import numpy as np
+
+    from ..projection import project_cue
+    from ..synthetic import procedural_figure
+    rows = []
+    for i in range(n):
+        if i % 3 == 2:
+            cue = tmp / f"cue{i}.npz"
+            frames = 40 + 10 * (i % 3)
+            project_cue(procedural_figure(frames, 20.0), 20.0, np.random.default_rng(i)).save(cue)
+            rows.append({"output": f"out/{i}.bvh", "cue": str(cue), "text": PROMPTS[i % len(PROMPTS)],
+                         "options": {"seed": i}})
+        else:
+            rows.append({"output": f"out/{i}.bvh", "text": PROMPTS[i % len(PROMPTS)],
+                         "options": {"seed": i, "seconds": 2.0 + (i % 3)}})
+    return rows
+
+
+def _multipart(fields: list[tuple]) -> tuple[bytes, str]:
+    import uuid
+    b = "----anyact" + uuid.uuid4().hex
+    out = bytearray()
+    for f in fields:
+        out += f"--{b}\r\n".encode()
+        if len(f) > 2:
+            out += f'Content-Disposition: form-data; name="{f[0]}"; filename="{f[2]}"\r\n'.encode()
+            out += b"Content-Type: application/octet-stream\r\n"
+        else:
+            out += f'Content-Disposition: form-data; name="{f[0]}"\r\n'.encode()
+        out += b"\r\n" + (f[1] if isinstance(f[1], bytes) else f[1].encode()) + b"\r\n"
+    out += f"--{b}--\r\n".encode()
+    return bytes(out), f"multipart/form-data; boundary={b}"
+
+
+def bench_batch(n_jobs: int = 20, workers: int | None = None) -> dict:
+    """Issue 13 §3: the same ``n_jobs`` mixed jobs through a plain loop (generate() back to back
+    in one process), ``anyact batch`` on the process pool, ``anyact batch --ray`` (a local Ray,
+    one actor per worker) and the server, in one run; ratios to the plain loop, Ray against
+    the pool, peak RSS per worker. Every path's BVHs are checked byte-identical to the loop's."""
+    from .. import batch as B
+    from . import default_workers
+    workers = workers or default_workers()
+    out: dict = {"n_jobs": n_jobs, "workers": workers, "cpu_count": os.cpu_count()}
+    with tempfile.TemporaryDirectory(prefix="anyact-bench-batch-") as tmp:
+        tmp = Path(tmp)
+        rows = _mixed_rows(tmp, n_jobs)
+        from ..generator import generate
+        B.warm()
+        (tmp / "loop").mkdir()
+        t0 = time.perf_counter()
+        for i, r in enumerate(rows):
+            m = generate(text=r["text"], cue=r.get("cue"), **r["options"])
+            m.save_bvh(tmp / "loop" / f"{i}.bvh")
+        out["loop_s"] = round(time.perf_counter() - t0, 3)
+        want = {i: (tmp / "loop" / f"{i}.bvh").read_bytes() for i in range(n_jobs)}
+
+        def run(kind: str, **kw) -> dict:
+            d = tmp / kind
+            d.mkdir()
+            man = d / "m.jsonl"
+            man.write_text("".join(json.dumps(r) + "\n" for r in rows))
+            res = B.run_batch(man, workers=workers, **kw)
+            if res["done"] != n_jobs:
+                raise RuntimeError(f"bench: batch {kind}: {res}")
+            for i in range(n_jobs):
+                if (d / "out" / f"{i}.bvh").read_bytes() != want[i]:
+                    raise RuntimeError(f"bench: batch {kind}: row {i} differs from the plain loop")
+            return res
+
+        pool = run("pool")
+        out["pool_s"] = pool["wall_s"]
+        out["pool_peak_rss_mb_per_worker"] = pool["peak_rss_mb_per_worker"]
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            out["ray_s"] = None
+        else:
+            import ray
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+            try:
+                t0 = time.perf_counter()
+                res = run("ray", use_ray=True)
+                out["ray_s"] = res["wall_s"]
+                out["ray_s_with_actor_start"] = round(time.perf_counter() - t0, 3)
+                out["ray_peak_rss_mb_per_worker"] = res["peak_rss_mb_per_worker"]
+            finally:
+                ray.shutdown()
+        srv = _Server(str(tmp), workers, ("--queue", str(max(32, n_jobs))))
+        try:
+            t0 = time.perf_counter()
+            ids = []
+            for r in rows:
+                fields = [("text", r["text"]), ("options", json.dumps(r["options"]))]
+                if r.get("cue"):
+                    fields.append(("cue", Path(r["cue"]).read_bytes(), "cue.npz"))
+                body, ctype = _multipart(fields)
+                status, data = _request(srv.port, "POST", "/jobs", body, {"Content-Type": ctype})
+                if status != 202:
+                    raise RuntimeError(f"bench: POST /jobs answered {status}: {data[:300]!r}")
+                ids.append(json.loads(data)["id"])
+            for i, jid in enumerate(ids):
+                job = srv.wait(jid)
+                if job["status"] != "done":
+                    raise RuntimeError(f"bench: server job {i} {job['status']}: {job.get('message')}")
+            out["server_s"] = round(time.perf_counter() - t0, 3)
+            for i, jid in enumerate(ids):
+                if _request(srv.port, "GET", f"/jobs/{jid}/result.bvh")[1] != want[i]:
+                    raise RuntimeError(f"bench: server job {i} differs from the plain loop")
+            _, h = srv.json("GET", "/health")
+            out["server_peak_rss_mb_per_worker"] = sorted(round(proc_mem_mb(w["pid"])[1], 1)
+                                                          for w in h["workers"]["list"])
+        finally:
+            srv.close()
+    loop = out["loop_s"]
+    out["ratios_to_loop"] = {k: round(out[f"{k}_s"] / loop, 3) for k in ("pool", "ray", "server")
+                             if out.get(f"{k}_s")}
+    if out.get("ray_s"):
+        out["ray_over_pool"] = round(out["ray_s"] / out["pool_s"], 3)
+        out["ray_within_15pct_of_pool"] = out["ray_over_pool"] <= 1.15
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m anyact_runtime.server.bench")
     ap.add_argument("--jobs", type=int, default=10)
@@ -295,8 +420,13 @@ def main(argv=None) -> int:
                          "finishing within 2x the job timeout")
     ap.add_argument("--sockets", type=int, default=200, help="slow sockets for --hostile (default 200)")
     ap.add_argument("--job-timeout", type=float, default=30.0, help="job timeout for --hostile (default 30)")
+    ap.add_argument("--batch", action="store_true",
+                    help="issue 13 §3 instead: --jobs mixed jobs through a plain loop, anyact batch (pool, Ray) and "
+                         "the server")
     args = ap.parse_args(argv)
-    if args.hostile:
+    if args.batch:
+        res = bench_batch(args.jobs, args.workers)
+    elif args.hostile:
         res = {"slow_sockets": bench_slow_sockets(args.sockets, workers=args.workers),
                "stopped_worker": bench_stopped_worker(args.job_timeout), "cpu_count": os.cpu_count()}
     else:
