@@ -221,6 +221,21 @@ def evaluate(shared: Path, ref: dict, clips=None, log=print) -> dict:
     return out
 
 
+def provenance() -> str:
+    """Which code was measured: the commit, and whether the tracker / heads differ from it."""
+    import subprocess
+    root = REFERENCE.parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "runtime/anyact_runtime", "models/vfe",
+                                "examples/reference"], cwd=root, capture_output=True, text=True, timeout=10).stdout.split("\n")
+    except (OSError, subprocess.SubprocessError):
+        return "code: not a git checkout"
+    changed = sorted({line[3:] for line in dirty if line.strip()})
+    return f"code: commit {head or '?'}" + (f", with uncommitted changes in {', '.join(changed)}" if changed else "")
+
+
 def markdown(res: dict) -> str:
     lines = ["# Video feature extractor on real footage (reference set)", "",
              "Command: `make eval-vfe-real` (`python -m anyact_export.eval_vfe --shared ../shared --out results/vfe_real.md`, "
@@ -229,7 +244,7 @@ def markdown(res: dict) -> str:
              "hits / annotated joints (an unreported joint is a miss); `reported` = share of annotated joints reported.",
              "", "Tracking rows are scored on annotated frames that are not keyframes (frame-0 row: every annotated "
              "frame after frame 0; 1-s row: the frames between the whole-second keyframes). Head rows are scored on "
-             "every annotated frame.", ""]
+             "every annotated frame.", "", f"Measured with {provenance()}.", ""]
     for clip, r in res.items():
         lines += [f"## {clip} ({r['character']}; {r['annotated_frames']} annotated frames, {r['annotated_joints']} joints)", "",
                   "| method | PCK@0.1 | hits / annotated | reported | notes |", "|---|---|---|---|---|"]
