@@ -97,15 +97,19 @@ def test_csv_manifest_and_the_cli(tmp_path):
     assert out.returncode == 2 and "unknown CSV column" in out.stderr and "'txt'" in out.stderr, out.stderr
 
 
-def test_ray_batch_on_a_local_ray_matches_the_pool(manifest, tmp_path):
+def test_ray_batch_on_a_local_ray_matches_the_pool(manifest, tmp_path, monkeypatch):
     ray = pytest.importorskip("ray")
     path, cue = manifest
+    # as `anyact batch --ray` starts a local Ray: workers at our priority (Ray's default is +15,
+    # which starved the actors 15-20x on a busy machine)
+    monkeypatch.setenv("RAY_worker_niceness", "0")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     try:
         res = run_batch(path, use_ray=True, workers=2)
     finally:
         ray.shutdown()
     assert res["backend"] == "ray" and res["ray_workers"] == 2, res
+    assert res["ray_worker_niceness"] == [os.nice(0)] * 2, res
     assert (res["done"], res["skipped"], res["failed"]) == (3, 0, 6), res
     _check_outputs(tmp_path, cue)
     assert sorted(_failures(tmp_path / "jobs.failures.jsonl")) == [4, 5, 6, 7, 8, 9]

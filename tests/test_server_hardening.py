@@ -41,7 +41,7 @@ def _read_all(sock: socket.socket, timeout: float = 30.0) -> bytes:
     while True:
         try:
             part = sock.recv(65536)
-        except (ConnectionResetError, socket.timeout):
+        except (TimeoutError, ConnectionResetError):
             break
         if not part:
             break
@@ -111,7 +111,7 @@ def test_200_slow_sockets_do_not_lock_out_health_or_new_jobs(guarded):
                 try:
                     if s.recv(65536):
                         still.append(s)  # answered (408), the close follows
-                except socket.timeout:
+                except TimeoutError:
                     still.append(s)
                 except OSError:
                     pass
@@ -298,6 +298,7 @@ def test_page_css_lets_hidden_win():
 def test_bearer_token_auth_and_required_beyond_loopback(server_factory, tmp_path):
     import subprocess
     import sys
+
     from tests.test_server import ROOT
     # binding beyond loopback without a token: refused at start, exit 2
     bad = subprocess.run([sys.executable, "-m", "anyact_runtime.server", "--host", "0.0.0.0", "--port", "0",

@@ -243,10 +243,22 @@ def _peak_rss_mb() -> float:
 
 
 class RowActor:
-    """The Ray actor: one per worker, holding the ONNX sessions (warmed at creation)."""
+    """The Ray actor: one per worker, holding the ONNX sessions (warmed at creation).
 
-    def __init__(self):
+    Ray starts its workers at a lower priority (``worker_niceness``, +15 by default): on a busy
+    machine an actor then gets a fraction of the CPU a pool process gets (measured 15-20x slower
+    here under load). The actor takes back the driver's niceness ``nice`` where the OS allows it."""
+
+    def __init__(self, nice: int | None = None):
+        if nice is not None and os.nice(0) > nice:
+            try:
+                os.setpriority(os.PRIO_PROCESS, 0, int(nice))
+            except OSError:
+                pass
         warm()
+
+    def niceness(self) -> int:
+        return os.nice(0)
 
     def run(self, spec: dict) -> dict:
         return run_row(spec)
@@ -281,19 +293,22 @@ def _run_ray(specs: list[dict], workers: int | None, address: str | None, on_res
     started = False
     if not ray.is_initialized():
         kw = {"address": address} if address else {}
+        if not address:  # a local Ray we start: its workers at our priority, not +15
+            os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
         started = True
     try:
         cpus = int(ray.cluster_resources().get("CPU", 1))
         n = max(1, min(workers or cpus, cpus, len(specs)))
         actor = ray.remote(num_cpus=1)(RowActor)
-        actors = [actor.remote() for _ in range(n)]
+        actors = [actor.remote(os.nice(0)) for _ in range(n)]
         pool = ActorPool(actors)
         for res in pool.map_unordered(lambda a, s: a.run.remote(s), specs):
             on_result(res if isinstance(res, dict) else {"row": None, "error": repr(res)})
+        nice = sorted(ray.get([a.niceness.remote() for a in actors]))
         for a in actors:
             ray.kill(a)
-        return {"ray_workers": n, "ray_cpus": cpus}
+        return {"ray_workers": n, "ray_cpus": cpus, "ray_worker_niceness": nice}
     finally:
         if started:
             ray.shutdown()

@@ -365,6 +365,7 @@ def bench_batch(n_jobs: int = 20, workers: int | None = None) -> dict:
             out["ray_s"] = None
         else:
             import ray
+            os.environ.setdefault("RAY_worker_niceness", "0")  # as `anyact batch --ray` starts a local Ray
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
             try:
                 t0 = time.perf_counter()
@@ -372,6 +373,7 @@ def bench_batch(n_jobs: int = 20, workers: int | None = None) -> dict:
                 out["ray_s"] = res["wall_s"]
                 out["ray_s_with_actor_start"] = round(time.perf_counter() - t0, 3)
                 out["ray_peak_rss_mb_per_worker"] = res["peak_rss_mb_per_worker"]
+                out["ray_worker_niceness"] = res.get("ray_worker_niceness")
             finally:
                 ray.shutdown()
         srv = _Server(str(tmp), workers, ("--queue", str(max(32, n_jobs))))
