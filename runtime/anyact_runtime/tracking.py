@@ -135,6 +135,8 @@ class TrackerParams:
     method: str = "patch"         # "patch" (median flow, dense fallback, re-acquisition) or "point"
     patch_grid: int = 5           # features per point: a patch_grid x patch_grid grid, re-seeded every step
     patch_radius: float | None = None   # half side of the grid (None: from the keyframe, per joint)
+    patch_win: int = 21           # LK window of the grid features (plain hypothesis; levels 0..max_level)
+    patch_iterations: int = 30    # LK iterations of the grid features (15 with window 15: faster, less accurate)
     feature_fb: float = 2.0       # a feature whose forward-backward error is larger is dropped
     min_good: int = 4             # fewer good features: the patch has no evidence (then dense flow)
     dense_fallback: bool = True   # DIS dense flow where the patch has too little texture
@@ -152,7 +154,7 @@ class TrackerParams:
     root_fallback: bool = True    # estimate a lost root from the other joints' tracks
 
     def __post_init__(self) -> None:
-        for name in ("win_size", "pred_win", "ncc_patch"):
+        for name in ("win_size", "pred_win", "ncc_patch", "patch_win"):
             v = getattr(self, name)
             if v < 5 or v % 2 == 0:
                 raise ValueError(f"{name} must be an odd int >= 5, got {v}")
@@ -392,6 +394,7 @@ class _PatchState(_State):
         self.weak = np.zeros(_NJ, np.int64)
         self.kf_score = np.ones(_NJ)
         self.confirm = np.zeros(_NJ, np.int64)
+        self.off = np.full((_NJ, _NJ, 2), np.nan)   # joint a - joint b where both were last tracked
 
 
 class _Patch(_LK):
@@ -404,6 +407,7 @@ class _Patch(_LK):
         self.grid = np.stack([gx.ravel(), gy.ravel()], axis=1)            # unit offsets (G, 2)
         self.gw = np.exp(-0.5 * (np.linalg.norm(self.grid, axis=1) / 0.6) ** 2)  # centre weights
         self.centre = int(np.argmin(np.linalg.norm(self.grid, axis=1)))
+        self.criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, p.patch_iterations, p.epsilon)
         self.short = float(min(shape))
         self._dis = None
         self._flow: dict = {}
@@ -468,7 +472,7 @@ class _Patch(_LK):
         k, g = len(p0), len(self.grid)
         feats = (p0[:, None, :] + self.grid[None] * r[:, None, None]).reshape(-1, 2)
         best_pos, best_share, best_res = p0.copy(), np.zeros(k), np.full(k, np.inf)
-        hyps = [(None, p.max_level, p.win_size)]
+        hyps = [(None, p.max_level, p.patch_win)]
         if np.any(np.linalg.norm(shift, axis=1) > 0.25):
             hyps.append((np.repeat(shift, g, axis=0), max(1, p.pred_level), p.pred_win))
         for guess, level, win in hyps:
@@ -528,12 +532,14 @@ class _Patch(_LK):
             near_edge = ~self.inside(p1, 0.5 * r) | ~self.inside(p1 + 0.5 * (p1 - p0), 0.0)
             ok &= ~too_fast & ~jump & ~near_edge
             conf = np.zeros(len(idx))
+            weak_now: list[int] = []
             for k in np.flatnonzero(ok):
                 j = idx[k]
                 a = self.score(img1, p1[k], state, j) if p.ncc_threshold is not None else 1.0
                 drop = p.patch_drop is not None and a < state.score[j] - p.patch_drop
                 if a < p.patch_ncc or drop:
                     # weak appearance: masked in this frame; lost only if it stays weak
+                    weak_now.append(j)
                     state.weak[j] += 1
                     if state.weak[j] > p.patience:
                         why = "appearance_drop" if a >= p.patch_ncc else "appearance"
@@ -542,8 +548,9 @@ class _Patch(_LK):
                     continue
                 state.weak[j] = 0
                 state.score[j] = 0.7 * state.score[j] + 0.3 * a
-                if state.confirm[j] > 0:  # just re-acquired: not yet trusted
-                    state.confirm[j] -= 1
+                if state.confirm[j] > 0:  # just re-acquired (or moved by the others): not yet trusted
+                    if state.kf_score[j] >= p.refresh_min:
+                        state.confirm[j] -= 1
                     continue
                 ev = 0.6 if src_dense[k] else min(1.0, share[k] / 0.5)
                 conf[k] = float(np.clip(ev * np.clip((a - 0.2) / 0.6, 0.05, 1.0), 0.0, 1.0))
@@ -564,11 +571,33 @@ class _Patch(_LK):
             state.lost_for[bad] = 0
             lost[bad] = True
         # lost points: coast with the body (or the dense flow) and search for them
+        # offsets between confidently tracked joints: where a lost joint should be
+        sure = state.alive & (state.conf >= 0.5)
+        if sure.sum() >= 2:
+            si = np.flatnonzero(sure)
+            state.off[np.ix_(si, si)] = state.pts[si, None] - state.pts[None, si]
         body = np.median(moved[state.alive], axis=0) if state.alive.any() else None
+
+        def from_others(j):
+            votes = [state.pts[k] + state.off[j, k] for k in np.flatnonzero(sure)
+                     if k != j and np.isfinite(state.off[j, k]).all()]
+            return np.median(np.array(votes), axis=0) if votes else None
+
+        if idx.size:
+            for j in weak_now:  # a weak point's own motion is not trusted: it moves with the others
+                if state.alive[j]:
+                    q = from_others(j)
+                    if q is not None and self.inside(q[None])[0]:
+                        state.pts[j] = q
+                        state.coast[j] = q
+                        state.confirm[j] = max(state.confirm[j], p.patience)
         for j in np.flatnonzero(~state.alive & np.isfinite(state.coast).all(1)):
             if lost[j]:
                 continue
-            if body is not None:
+            q = from_others(j)
+            if q is not None:  # from the other joints (their last offsets to it)
+                state.coast[j] = q
+            elif body is not None:
                 state.coast[j] = state.coast[j] + body
             elif p.dense_fallback:
                 state.coast[j] = state.coast[j] + self._flow_at(self.flow(img0, img1, "f"), state.coast[j],
@@ -584,7 +613,7 @@ class _Patch(_LK):
         p = self.p
         s = p.ncc_patch
         c = state.coast[j]
-        rad = min(p.reacquire_radius * self.short, 2.0 * state.radius[j] + 2.0 * state.lost_for[j] + s)
+        rad = min(p.reacquire_radius * self.short, state.radius[j] + state.lost_for[j] + s)
         half = int(np.ceil(rad)) + s // 2
         region = cv2.getRectSubPix(gray, (2 * half + 1, 2 * half + 1), (float(c[0]), float(c[1]))).astype(np.float32)
         rows = state.templates[j]
@@ -644,9 +673,10 @@ def _root_fallback(joints: np.ndarray, mask: np.ndarray, conf: np.ndarray, fps: 
     root_ok = mask[:, 0].copy()
     if root_ok.all() or not root_ok.any():
         return joints, mask, conf, est
-    part_w = np.array([0.0, 1.0, 0.7, 0.5, 0.7, 0.5, 1.0, 0.6, 1.0, 0.6])
+    part_w = np.array([0.0, 1.0, 0.5, 0.3, 0.5, 0.3, 1.0, 0.5, 1.0, 0.5])
     t = np.arange(m)
-    num, den = np.zeros((m, 2)), np.zeros(m)
+    votes = np.full((m, _NJ, 2), np.nan)
+    wts = np.zeros((m, _NJ))
     for k in range(1, _NJ):
         both = root_ok & mask[:, k]
         if not both.any():
@@ -657,17 +687,20 @@ def _root_fallback(joints: np.ndarray, mask: np.ndarray, conf: np.ndarray, fps: 
         hi = where[np.clip(pos, 0, len(where) - 1)]
         near = np.where(np.abs(t - lo) <= np.abs(hi - t), lo, hi)
         off = joints[near, k] - joints[near, 0]
-        w = part_w[k] * conf[:, k] / (1.0 + np.abs(t - near) / max(fps, 1.0))
+        w = part_w[k] * conf[:, k] / (1.0 + np.abs(t - near) / max(0.1 * fps, 1.0))
         use = mask[:, k] & ~root_ok
-        num[use] += w[use, None] * (joints[use, k] - off[use])
-        den[use] += w[use]
+        votes[use, k] = joints[use, k] - off[use]
+        wts[use, k] = w[use]
+    den = wts.sum(1)
     est = ~root_ok & (den > 1e-6)
     joints = joints.copy()
     mask = mask.copy()
     conf = conf.copy()
-    joints[est, 0] = num[est] / den[est, None]
+    for f in np.flatnonzero(est):  # a weighted median of the votes: one wrong limb does not pull it
+        ks = np.flatnonzero(wts[f] > 0)
+        joints[f, 0] = [_weighted_median(votes[f, ks, d], wts[f, ks]) for d in (0, 1)]
     mask[est, 0] = True
-    conf[est, 0] = np.clip(0.5 * den[est] / (den[est] + 1.0), 0.05, 0.5)
+    conf[est, 0] = np.clip(0.5 * den[est] / (den[est] + 0.5), 0.05, 0.5)
     return joints, mask, conf, est
 
 
