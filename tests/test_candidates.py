@@ -202,7 +202,7 @@ def test_k1_is_byte_identical_to_the_loop_before_candidates(tmp_path, cue3s, spl
         want = _bvh(features_to_motion(gen.decode(legacy), FPS), tmp_path / "legacy.bvh")
         for k_opt in ({}, {"candidates": 1}):
             info: dict = {}
-            got = _bvh(generate(text=text, cue=cue3s, seed=seed, info=info, **kw, **k_opt), tmp_path / "new.bvh")
+            got = _bvh(generate(text=text, cue=cue3s, seed=seed, info=info, refine=0, **kw, **k_opt), tmp_path / "new.bvh")
             assert got == want
             assert "candidates" not in info  # K = 1 ranks nothing
     # the text-only path (the same loop functions) is unchanged too
@@ -217,9 +217,9 @@ def test_best_of_4_returns_the_lowest_jd_min(cue3s):
     from anyact_runtime.generator import generate
     from anyact_runtime.metrics import jd_min
     cj, cm = normalized(cue3s)
-    one = generate(text="a person walks forward", cue=cue3s, seed=0)
+    one = generate(text="a person walks forward", cue=cue3s, seed=0, refine=0)  # the learned draws
     info: dict = {}
-    best = generate(text="a person walks forward", cue=cue3s, seed=0, candidates=4, info=info)
+    best = generate(text="a person walks forward", cue=cue3s, seed=0, candidates=4, info=info, refine=0)
     c = info["candidates"]
     assert c["count"] == 4 and len(c["jd_min"]) == 4 and c["seeds"] == [0, [0, 1], [0, 2], [0, 3]]
     assert c["chosen"] == int(np.argmin(c["jd_min"]))
@@ -232,7 +232,7 @@ def test_best_of_4_returns_the_lowest_jd_min(cue3s):
     # deterministic, and a different seed gives different candidates
     again: dict = {}
     np.testing.assert_array_equal(generate(text="a person walks forward", cue=cue3s, seed=0, candidates=4,
-                                           info=again).joints(), best.joints())
+                                           info=again, refine=0).joints(), best.joints())
     assert again == info
     other: dict = {}
     generate(text="a person walks forward", cue=cue3s, seed=1, candidates=2, info=other)
@@ -271,8 +271,9 @@ def test_cli_candidates_json_end_to_end(tmp_path, cue3s, capsys):
     cue3s.save(cue_path)
     out = tmp_path / "best.bvh"
     assert main(["generate", "--cue", str(cue_path), "--text", "a person walks forward", "--seed", "3",
-                 "--candidates", "3", "-o", str(out), "--json"]) == 0
+                 "--candidates", "3", "--refine", "0", "-o", str(out), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
+    assert "refine" not in res  # --refine 0: the learned result alone
     c = res["candidates"]
     assert c["count"] == 3 and len(c["jd_min"]) == 3 and c["chosen"] == int(np.argmin(c["jd_min"]))
     assert res["jd_min"] == min(c["jd_min"]) and res["frames"] == 60
@@ -282,7 +283,12 @@ def test_cli_candidates_json_end_to_end(tmp_path, cue3s, capsys):
     # K = 1 (the default) reports no candidates and writes the plain draw
     assert main(["generate", "--cue", str(cue_path), "--text", "a person walks forward", "--seed", "3",
                  "-o", str(tmp_path / "one.bvh"), "--json"]) == 0
-    assert "candidates" not in json.loads(capsys.readouterr().out)
+    one = json.loads(capsys.readouterr().out)
+    assert "candidates" not in one
+    # by default the cue-fit refinement runs after the choice: jd_min is the written motion's
+    assert one["jd_min"] == one["refine"]["jd_min_after"] < one["refine"]["jd_min_before"]
+    assert main(["metrics", str(tmp_path / "one.bvh"), "--cue", str(cue_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["jd_min"] == pytest.approx(one["jd_min"], abs=1e-3)
     # bad input: exit 2 with the reason
     assert main(["generate", "--cue", str(cue_path), "--text", "walk", "--candidates", "40", "-o", str(out)]) == 2
     assert "candidates must be an integer in 1..16" in capsys.readouterr().err

@@ -37,7 +37,7 @@ def test_cue_guidance_follows_the_cue(test_take_paths):
         m = m.slice(0, min(m.num_frames, 120) // 4 * 4)
         cue = project_cue(m.joints(), FPS, np.random.default_rng(i), augment=AugmentParams.none())
         cj, cm = normalized(cue)
-        g = generate(text="a person moves", cue=cue, seed=i)
+        g = generate(text="a person moves", cue=cue, seed=i, refine=0)  # the learned adapter alone
         assert g.num_frames == cj.shape[0]
         t = generate(text="a person moves", seconds=g.num_frames / FPS, seed=i)
         with_cue.append(jd_min(g.joints(), cj, cm)[0])

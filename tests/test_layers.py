@@ -47,7 +47,7 @@ LAYERS: list[tuple[str, set[str]]] = [
                     "windows"}),
     # the motion/cue data types, their file formats, features, projection, metrics, video I/O
     ("core", {"bvh", "motion", "features", "edits", "cue", "keypoint_sets", "keypoints", "projection",
-              "metrics", "video", "synthetic", "tracking_cases"}),
+              "metrics", "video", "synthetic", "tracking_cases", "refine"}),
     # components built on the core: text encoder, keypoint heads, tracking, the VFE, overlays, previews
     ("components", {"text", "heads", "blazepose", "tracking", "vfe", "overlay", "preview"}),
     # the generator: text / cue / video -> Motion

@@ -75,7 +75,16 @@ def cue_variants(gen: BaseGenerator, vec: np.ndarray, cue_feat: np.ndarray, opts
         return [jd_min(f2m(f, FPS).joints(), cj, cm)[0] for f in gen.decode_batch(tokens)]
 
     t_rank, _ = timed(rank, repeats)
-    return {"repeats": repeats, "same_tokens_split_vs_batched": same,
+
+    def refine():  # the cue-fit refinement (off by default) of one decoded motion against the cue
+        from anyact_runtime.refine import refine_to_cue
+        cj = cue_feat[:, :20].reshape(-1, 10, 2)
+        cm = cue_feat[:, 20:] > 0.5
+        return refine_to_cue(one, cj, cm, 1.0)
+
+    one = f2m(gen.decode_batch(tokens[:1])[0], FPS)
+    t_refine, _ = timed(refine, repeats)
+    return {"refine_s": t_refine, "refine_over_k1_batched": t_refine / med(t[1, False]),"repeats": repeats, "same_tokens_split_vs_batched": same,
             "k1_batched_s": med(t[1, False]), "k1_split_s": med(t[1, True]),
             "k4_batched_s": med(t[4, False]), "k4_split_s": med(t[4, True]),
             "split_over_batched_k1": med(t[1, True] / t[1, False]), "split_over_batched_k4": med(t[4, True] / t[4, False]),
@@ -94,6 +103,8 @@ def print_cue_variants(v: dict, seconds: float) -> None:
     print(f"    K=4 / K=1: split {v['k4_over_k1_split']:.2f}x, batched {v['k4_over_k1_batched']:.2f}x; ranking the 4 "
           f"(decode + JD-Min) {v['k4_ranking_s'] * 1000:.1f} ms; same tokens split vs batched: "
           f"{v['same_tokens_split_vs_batched']}")
+    print(f"    cue-fit refinement (refine=1, 3 passes) of one motion {v['refine_s'] * 1000:.1f} ms = "
+          f"{v['refine_over_k1_batched']:.2f}x the K=1 loop")
 
 
 def main(argv=None) -> int:

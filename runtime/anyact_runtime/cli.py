@@ -136,11 +136,12 @@ def cmd_generate(args) -> dict:
         if args.save_cue:
             info["cue"].save(args.save_cue)
             res["cue"] = args.save_cue
-    if "refine" in info:  # the cue-fit post-process: JD-Min against the cue before and after it
-        res["refine"] = info["refine"]
     if "candidates" in info:  # best-of-K: every candidate's JD-Min against the cue, the chosen index
         res["candidates"] = info["candidates"]
         res["jd_min"] = info["candidates"]["jd_min"][info["candidates"]["chosen"]]
+    if "refine" in info:  # the cue-fit post-process: JD-Min before it (learned) and of what was written
+        res["refine"] = info["refine"]
+        res["jd_min"] = info["refine"]["jd_min_after"]
     if args.preview:
         from .preview import render
         cue = info.get("cue") if args.video else args.cue
@@ -209,10 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
     g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue or --video)")
     g.add_argument("--temperature", type=float, default=1.0)
-    g.add_argument("--refine", type=float, default=0.0,
-                   help="cue-fit refinement strength 0..1 (with --cue or --video; default 0 = off): after "
-                        "generation, bend the head and limbs towards the cue in its best view, feet kept planted "
-                        "(a geometric post-process, not the learned result; JD-Min before/after in the output)")
+    g.add_argument("--refine", type=float, default=None,
+                   help="cue-fit refinement strength 0..1 (with --cue or --video; default 1): after generation, "
+                        "bend the head and limbs towards the cue in its best view, planted feet kept (a geometric "
+                        "post-process; --refine 0 gives the learned result alone; JD-Min before/after in the output)")
     g.add_argument("--candidates", type=int, default=1,
                    help="best-of-K (1..16, with --cue or --video): draw K candidates in the same model runs and keep "
                         "the one closest to the cue (lowest JD-Min); candidate 0 is the plain --seed draw")

@@ -409,11 +409,14 @@ def default_generator() -> BaseGenerator:
     return _default
 
 
+DEFAULT_REFINE = 1.0  # cue-fit refinement strength when a cue is given and refine is not (see generate)
+
+
 def generate(text: str | bytes | None = None, seconds: float | None = None, seed: int = 0, cue=None,
              jump_height: float | None = None, arm_spread: float | None = None, path=None,
              video=None, keypoints=None, stride: int = 1, extract: str = "auto", info: dict | None = None,
              progress=None, start: float | None = None, end: float | None = None, allow_sparse: bool = False,
-             refine: float = 0.0, **sample_options) -> Motion:
+             refine: float | None = None, **sample_options) -> Motion:
     """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
     the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.Cue` or a path to a cue
@@ -435,10 +438,12 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     than 10 s, up to 60 s, is generated in overlapping windows (:mod:`.windows`;
     ``info["windows"]`` holds them and the seam frames); text-only ``seconds`` stay <= 10.
 
-    ``refine`` (0..1, default 0 = off; needs a cue): the cue-fit refinement
-    (:func:`~anyact_runtime.refine.refine_to_cue`), a geometric post-process that bends the head
-    and limbs towards the cue in its best view at that strength; ``info["refine"]`` holds JD-Min
-    before and after. It is not the learned result and is reported apart from it.
+    ``refine`` (0..1; default ``None`` = :data:`DEFAULT_REFINE` with a cue, nothing without one):
+    the cue-fit refinement (:func:`~anyact_runtime.refine.refine_to_cue`), a geometric post-process
+    that bends the head and limbs towards the cue in its best view at that strength, planted feet
+    kept; ``info["refine"]`` holds JD-Min before (the learned result) and after. ``refine=0`` gives
+    the learned result alone. On by default because ``make eval`` / ``make eval-ood`` measured it
+    closer to the cue with no worse jitter, foot skating or floating (README, issue 10 §5).
 
     Edits (see :mod:`anyact_runtime.edits`), applied to the generated motion in this order:
     ``path`` (planar waypoints in metres, a post-hoc root override), ``jump_height`` (factor),
@@ -464,7 +469,9 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
         opts = SampleOptions(**sample_options)
     except TypeError as e:
         raise AnyActError(f"unknown generate() option: {e}") from None
-    if refine:
+    if refine is None:
+        refine = DEFAULT_REFINE if cue is not None else 0.0
+    elif refine:
         from .refine import check_strength
         refine = check_strength(refine, "refine")
         if cue is None:
