@@ -112,6 +112,15 @@ condition-data: $(VENV)/.full data
 train-adapter1: $(VENV)/.full
 	$(PY) -m anyact_training.train_adapters --stage 1 --steps $(ADAPTER1_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
 
+# leave-content-out (eval-ood part ii): stage 2 without the wave group and without augmented copies,
+# and the matched control (same data minus nothing), both from runs/adapter1; ~25 min each here
+.PHONY: train-loco
+train-loco: $(VENV)/.full
+	$(PY) -m anyact_training.train_adapters --stage 2 --steps 400 --stage1 runs/adapter1 --threads 1 --exclude-content wave --out runs/adapter2_loco_wave
+	$(PY) -m anyact_training.train_adapters --stage 2 --steps 400 --stage1 runs/adapter1 --threads 1 --exclude-content none --out runs/adapter2_loco_control
+	$(PY) -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2_loco_wave/best.pt --out runs/export_loco_wave
+	$(PY) -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2_loco_control/best.pt --out runs/export_loco_control
+
 train-adapter2: $(VENV)/.full
 	$(PY) -m anyact_training.train_adapters --stage 2 --steps $(ADAPTER2_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
 
@@ -133,6 +142,8 @@ export-condition: $(VENV)/.full
 eval: $(VENV)/.full data
 	$(PY) -m anyact_training.eval_condition --takes 100 --out results/condition.md
 	$(PY) -m anyact_training.eval_condition --takes 100 --prompt neutral --methods b0,b --out results/condition_neutral.md
+	$(PY) -m anyact_training.eval_condition --takes 100 --methods b0 --refine 1.0 --out results/condition_refine.md
+	$(PY) -m anyact_training.eval_condition --takes 100 --methods b0 --prompt neutral --refine 1.0 --out results/condition_neutral_refine.md
 
 # ---- path B of the video feature extractor: synthetic renders -> keypoint heads -> ONNX ------
 .PHONY: render-deps browser-deps vfe-data train-vfe export-vfe eval-vfe demo-clip
@@ -188,7 +199,11 @@ blazepose: $(TFENV)/.ok
 # ---- out-of-distribution cues (issue 10 §4): HDM05 cut actions, leave-content-out, authored cues --
 # `ood-data` (data/ood/hdm05, anyact_training.ood_data) comes with the HDM05 reader.
 # Name the run's column with OOD_LABEL; OOD_ARGS passes e.g. --graph PATH --candidates K
-# --graph-loco PATH --loco-content wave. Earlier labels in results/condition_ood.json are kept.
+# --graph-loco PATH --loco-content wave, --refine 1.0 (the cue-fit post-process, which generate()
+# applies by default with a cue; eval-ood measures the learned result unless it is given).
+# Earlier labels in results/condition_ood.json are kept.
+# leave-content-out (part ii): make train-loco, then `python -m anyact_training.eval_ood --out
+# results/condition_ood_loco.md --parts loco --graph-loco runs/export_loco_wave --label ...` (and the control).
 .PHONY: eval-ood
 OOD_LABEL ?= shipped-2026-12
 OOD_ARGS ?=
