@@ -135,6 +135,7 @@ class TrackerParams:
     method: str = "patch"         # "patch" (median flow, dense fallback, re-acquisition) or "point"
     patch_grid: int = 5           # features per point: a patch_grid x patch_grid grid, re-seeded every step
     patch_radius: float | None = None   # half side of the grid (None: from the keyframe, per joint)
+    pred_min: float = 0.25        # the predicted hypothesis runs when some point moves faster (px per step)
     patch_win: int = 21           # LK window of the grid features (plain hypothesis; levels 0..max_level)
     patch_iterations: int = 30    # LK iterations of the grid features (15 with window 15: faster, less accurate)
     feature_fb: float = 2.0       # a feature whose forward-backward error is larger is dropped
@@ -473,7 +474,7 @@ class _Patch(_LK):
         feats = (p0[:, None, :] + self.grid[None] * r[:, None, None]).reshape(-1, 2)
         best_pos, best_share, best_res = p0.copy(), np.zeros(k), np.full(k, np.inf)
         hyps = [(None, p.max_level, p.patch_win)]
-        if np.any(np.linalg.norm(shift, axis=1) > 0.25):
+        if np.any(np.linalg.norm(shift, axis=1) > p.pred_min):
             hyps.append((np.repeat(shift, g, axis=0), max(1, p.pred_level), p.pred_win))
         for guess, level, win in hyps:
             f1, ok = self._lk(img0, img1, feats, None if guess is None else feats + guess, level, win)
