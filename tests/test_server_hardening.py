@@ -330,3 +330,6 @@ def test_bearer_token_auth_and_required_beyond_loopback(server_factory, tmp_path
     status, _, data = srv.request("GET", f"/jobs/{jid}/result.bvh", headers={"Cookie": cookie})
     assert status == 200 and data.startswith(b"HIERARCHY")
     assert srv.request("GET", "/?token=wrong-token-xxxxxxxxx")[0] == 401
+    # the token never goes to disk: server.json records only that one is required
+    info = json.loads((srv.data / "server.json").read_text())
+    assert info["token"] is True and token not in (srv.data / "server.json").read_text()

@@ -1149,8 +1149,9 @@ def serve(settings: Settings, ready: threading.Event | None = None, stop: thread
     janitor.start()
     host, port = httpd.server_address[:2]
     url = f"http://{host}:{port}/"
-    (data / "server.json").write_text(json.dumps({**asdict(settings), "url": url, "host": host, "port": port,
-                                                  "pid": os.getpid()}))
+    # the token itself never goes to disk: server.json says only whether one is required
+    (data / "server.json").write_text(json.dumps({**asdict(settings), "token": bool(settings.token), "url": url,
+                                                  "host": host, "port": port, "pid": os.getpid()}))
     print(f"anyact serve: listening on {url} (data {data}, {settings.workers} worker(s), "
           f"requeued {recovered['requeued']} job(s))", flush=True)
     if settings.token:
