@@ -1014,6 +1014,10 @@ class Handler(BaseHTTPRequestHandler):
             for k in ("stride",):
                 if k in options:
                     raise HttpError(400, f"options.{k} only applies to a video job", f"options.{k}")
+            for k, off in (("refine", 0.0), ("candidates", 1)):
+                if options.get(k, off) != off:
+                    raise HttpError(400, f"options.{k} needs a video or a cue: it fits the motion to the cue",
+                                    f"options.{k}")
         else:
             if "seconds" in options:
                 raise HttpError(400, "options.seconds cannot be used with a video or a cue: its length sets the "

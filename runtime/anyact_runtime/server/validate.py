@@ -32,6 +32,8 @@ OPTION_DOC = {
     "steps": "integer in [1, 100], masked decoding steps (default 10)",
     "temperature": "number in (0, 10], sampling temperature (default 1)",
     "preview": "true/\"mp4\" or \"gif\": also render a preview (default false)",
+    "refine": "number in [0, 1] (cue or video jobs): cue-fit refinement strength (default 1; 0: the learned result alone)",
+    "candidates": "integer in [1, 16] (cue or video jobs): best-of-K against the cue (default 1)",
 }
 
 
@@ -204,6 +206,10 @@ def check_options(obj: Any, max_seconds: float | None, min_seconds: float | None
             out[k] = _int(v, where, 1, 100)
         elif k == "temperature":
             out[k] = _num(v, where, 0.0, 10.0, lo_open=True)
+        elif k == "refine":
+            out[k] = _num(v, where, 0.0, 1.0)
+        elif k == "candidates":
+            out[k] = _int(v, where, 1, 16)
         elif k == "preview":
             if not (isinstance(v, bool) or v in ("mp4", "gif")):
                 raise HttpError(400, f"{where} must be true, false, \"mp4\" or \"gif\", got {_desc(v)}", where)

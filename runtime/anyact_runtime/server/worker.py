@@ -228,8 +228,13 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
             time.sleep(min(0.05, max(0.0, end - time.monotonic())))
             hb.update()
         kwargs = {k: opts[k] for k in ("seconds", "jump_height", "arm_spread", "path", "cond_scale",
-                                        "cue_scale", "steps", "temperature") if opts.get(k) is not None}
-        motion = generate(text=spec.get("text"), seed=int(opts.get("seed", 0)), cue=cue, **kwargs)
+                                        "cue_scale", "steps", "temperature", "refine", "candidates")
+                  if opts.get(k) is not None}
+        gen_info: dict = {}
+        motion = generate(text=spec.get("text"), seed=int(opts.get("seed", 0)), cue=cue, info=gen_info, **kwargs)
+        for key in ("refine", "candidates"):  # JD-Min against the cue before/after, the ranking
+            if key in gen_info:
+                result[key] = gen_info[key]
         timings["generating_s"] = round(time.perf_counter() - t0, 3)
         t0 = enter("writing", 0.9)
         motion.save_bvh(work / "result.bvh")
