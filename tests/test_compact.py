@@ -248,14 +248,17 @@ def _graph_entries():
 def test_shipped_cards_record_each_graph_and_its_storage():
     entries = _graph_entries()
     graphs = sorted(p for kind in MODEL_KINDS for p in (models_dir() / kind).glob("*.onnx"))
-    assert sorted(p for p, _ in entries) == graphs and len(graphs) == 8
+    assert sorted(p for p, _ in entries) == graphs and len(graphs) == 9  # + models/vfe/blazepose.onnx
     for path, e in entries:
         assert _sha(path) == e["sha256"], path
         if "bytes" in e:
             assert e["bytes"] == path.stat().st_size, path
         stored = C.storage(onnx.load(str(path), load_external_data=False))
         assert e.get("weights_storage", "fp32") == stored, path
-        if stored != "fp32":
+        if stored != "fp32" and "parity_vs_tflite" in e:  # converted from TFLite: parity against the source
+            tol = e["parity_vs_tflite"]["shipped_graph"]
+            assert tol["max_landmark_diff_px"] < 0.5 and tol["max_presence_diff"] < 1e-3, path
+        elif stored != "fp32":
             assert e["storage_parity"][stored]["passed"] is True, path
             assert e["fp32_sha256"] != e["sha256"], path
 

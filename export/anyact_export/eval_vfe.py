@@ -39,9 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
+from anyact_runtime.resources import examples_dir
 from anyact_runtime.skeleton import CUE_JOINT_NAMES
 
-REFERENCE = Path(__file__).resolve().parents[2] / "examples" / "reference" / "reference.json"
+REFERENCE = examples_dir() / "reference" / "reference.json"
 PCK_ALPHA = 0.1
 _PAIRS = {"front": (("l_elbow", "l_wrist"), ("r_elbow", "r_wrist")), "hind": (("l_knee", "l_ankle"), ("r_knee", "r_ankle"))}
 _IDX = {n: i for i, n in enumerate(CUE_JOINT_NAMES)}
@@ -224,8 +225,9 @@ def evaluate(shared: Path, ref: dict, clips=None, log=print) -> dict:
 def provenance() -> str:
     """Which code was measured: the commit, and whether the tracker / heads differ from it."""
     import subprocess
-    root = REFERENCE.parents[2]
-    try:
+    try:  # the checkout that holds the reference set (git finds it from inside)
+        root = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=REFERENCE.parent, capture_output=True,
+                              text=True, timeout=10).stdout.strip() or str(REFERENCE.parent)
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
                               timeout=10).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--", "runtime/anyact_runtime", "models/vfe",

@@ -126,7 +126,11 @@ class BaseGenerator:
 
     @property
     def max_total_seconds(self) -> float:
-        from .windows import MAX_TOTAL_SECONDS
+        """The longest cue generated (in windows); a model whose window is too short to stitch
+        (at most twice the overlap, e.g. a tiny test model) generates one window only."""
+        from .windows import MAX_TOTAL_SECONDS, OVERLAP_TOKENS
+        if self.max_tokens <= 2 * OVERLAP_TOKENS:
+            return self.max_seconds
         return MAX_TOTAL_SECONDS
 
     def text_vector(self, text: str | bytes | None) -> np.ndarray:
