@@ -2,9 +2,10 @@
 
     refined, report = refine_to_cue(motion, cue_joints, cue_mask, strength=1.0)
 
-Optional and off by default (``SampleOptions.refine = 0``): the learned result is what the model
-generated; this is a geometric post-process on top of it, always reported separately
-(``make eval-ood`` / ``make eval`` label it as its own method).
+A geometric post-process on top of the learned result, never part of it: ``generate()`` applies
+it by default when a cue is given (``generator.DEFAULT_REFINE``; ``refine=0`` turns it off), and
+the benchmarks report it as its own method (``make eval`` rows ``(k)+refine``, ``make eval-ood``
+runs with ``--refine``), beside the learned result.
 
 Method (numpy, per frame, on the motion's rotations, so bone lengths are kept exactly):
 
@@ -20,10 +21,10 @@ Method (numpy, per frame, on the motion's rotations, so bone lengths are kept ex
 4. **Limbs.** Two-bone IK per arm (UpperArm -> LowerArm -> Hand) and leg (UpperLeg -> LowerLeg ->
    Foot): the end joint goes to its target (clamped to the limb's reach), the middle joint to the
    point of the IK circle nearest its own target (``CIRCLE_SAMPLES`` candidates, a small pull
-   towards the generated elbow/knee, and the path over frames chosen by Viterbi with a
-   penalty on the middle joint's frame-to-frame motion, so it never flips round the circle); knees never bend backwards. The two bones turn
-   by shortest arcs; hands keep their local rotation and feet their world rotation (planted feet
-   stay flat).
+   towards the generated elbow/knee, and the path over frames chosen by Viterbi with a penalty
+   on the middle joint's frame-to-frame motion, so it never flips round the circle); knees never
+   bend backwards. The two bones turn by shortest arcs; hands keep their local rotation and feet
+   their world rotation (planted feet stay flat).
 5. **Feet and root.** A foot in contact in the generated motion (:func:`~anyact_runtime.features.
    foot_contacts`, eased over a few frames) keeps its ankle where it was generated (its knee may
    still swivel towards the cue); a moving foot's ankle never goes below a planted ankle's height
