@@ -1011,7 +1011,7 @@ class Handler(BaseHTTPRequestHandler):
             if text is None:
                 raise HttpError(400, "nothing to do: give a 'text' prompt, and/or a 'video' file or a 'cue' .npz",
                                 "text")
-            for k in ("stride",):
+            for k in ("stride", "allow_sparse"):
                 if k in options:
                     raise HttpError(400, f"options.{k} only applies to a video job", f"options.{k}")
             for k, off in (("refine", 0.0), ("candidates", 1)):
@@ -1022,8 +1022,9 @@ class Handler(BaseHTTPRequestHandler):
             if "seconds" in options:
                 raise HttpError(400, "options.seconds cannot be used with a video or a cue: its length sets the "
                                      "motion's", "options.seconds")
-            if cue is not None and "stride" in options:
-                raise HttpError(400, "options.stride only applies to a video job", "options.stride")
+            for k in ("stride", "allow_sparse"):
+                if cue is not None and k in options:
+                    raise HttpError(400, f"options.{k} only applies to a video job", f"options.{k}")
         with self._validation_slot():
             if video is not None:
                 if video.size == 0:

@@ -34,6 +34,7 @@ OPTION_DOC = {
     "preview": "true/\"mp4\" or \"gif\": also render a preview (default false)",
     "refine": "number in [0, 1] (cue or video jobs): cue-fit refinement strength (default 1; 0: the learned result alone)",
     "candidates": "integer in [1, 16] (cue or video jobs): best-of-K against the cue (default 1)",
+    "allow_sparse": "true/false (video jobs): go on when less than 60% of the extracted cue is valid (default false)",
 }
 
 
@@ -210,6 +211,11 @@ def check_options(obj: Any, max_seconds: float | None, min_seconds: float | None
             out[k] = _num(v, where, 0.0, 1.0)
         elif k == "candidates":
             out[k] = _int(v, where, 1, 16)
+        elif k == "allow_sparse":
+            if not isinstance(v, bool):
+                raise HttpError(400, f"{where} must be true or false, got {_desc(v)}", where)
+            if v:
+                out[k] = True
         elif k == "preview":
             if not (isinstance(v, bool) or v in ("mp4", "gif")):
                 raise HttpError(400, f"{where} must be true, false, \"mp4\" or \"gif\", got {_desc(v)}", where)

@@ -215,7 +215,8 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
             from ..vfe import extract_cue
             t0 = enter("extracting", 0.05)
             cue, info = extract_cue(video, keypoints, stride=int(opts.get("stride", 1)),
-                                    max_seconds=cfg.max_seconds, progress=_JobProgress(hb, 0.05, 0.6))
+                                    max_seconds=cfg.max_seconds, progress=_JobProgress(hb, 0.05, 0.6),
+                                    allow_sparse=bool(opts.get("allow_sparse", False)))
             hb.update()
             cue.save(work / "cue.npz")
             files["cue.npz"] = work / "cue.npz"
