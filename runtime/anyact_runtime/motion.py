@@ -34,6 +34,17 @@ def forward_kinematics(rotations: np.ndarray, root_positions: np.ndarray,
     return wr, wp
 
 
+def local_rotations(world: np.ndarray, parents=sk.PARENTS) -> np.ndarray:
+    """The inverse of :func:`forward_kinematics`' rotations: world rotations (F, J, 3, 3) -> local
+    ones, ``R_j = W_parent^T W_j`` (the root keeps its world rotation)."""
+    world = np.asarray(world, dtype=np.float64)
+    up = np.array([max(p, 0) for p in parents])
+    local = np.swapaxes(world[:, up], -1, -2) @ world
+    roots = [k for k, p in enumerate(parents) if p < 0]
+    local[:, roots] = world[:, roots]
+    return local
+
+
 @dataclass
 class Motion:
     """rotations: (F, 22, 3, 3) local rotation matrices (joint frame -> parent frame);

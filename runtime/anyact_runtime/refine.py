@@ -49,7 +49,7 @@ from .cue import normalize_cue_array
 from .errors import AnyActError
 from .features import foot_contacts
 from .metrics import JD_VIEWS, jd_per_view, view_axes
-from .motion import Motion, forward_kinematics
+from .motion import Motion, forward_kinematics, local_rotations
 from .rotations import matrix_to_quat, quat_to_matrix, rotation_between
 
 __all__ = ["refine_to_cue", "check_strength", "MAX_SPINE_DEG", "CIRCLE_SAMPLES"]
@@ -106,14 +106,6 @@ def _smooth_weighted(x: np.ndarray, w: np.ndarray, sigma: float) -> np.ndarray:
         den[lo:hi] += kv * wb[lo + s:hi + s]
     # only where the joint itself is valid or a valid neighbour is close (den ~ one frame's weight)
     return np.where(den > 0.25, num / np.maximum(den, 1e-12), 0.0) * np.minimum(den / 0.5, 1.0)
-
-
-def _to_local(world: np.ndarray) -> np.ndarray:
-    """World rotations (F, 22, 3, 3) -> local rotations."""
-    local = np.empty_like(world)
-    for k, p in enumerate(sk.PARENTS):
-        local[:, k] = world[:, k] if p < 0 else np.swapaxes(world[:, p], -1, -2) @ world[:, k]
-    return local
 
 
 def _limit_angle(r: np.ndarray, max_deg: float) -> np.ndarray:
@@ -253,7 +245,7 @@ def refine_to_cue(motion: Motion, cue_joints: np.ndarray, cue_mask: np.ndarray, 
         for k in range(J["Spine"], sk.NUM_JOINTS):  # the spine and everything it carries
             if k in (J["Spine"],) or _descends_from(k, J["Spine"]):
                 world[:, k] = turn @ world[:, k]
-        rot = _to_local(world)
+        rot = local_rotations(world)
         wr, wp = forward_kinematics(rot, root, off)
         left = wp[:, J["UpperLeg_L"]] - wp[:, J["UpperLeg_R"]]
         left /= np.maximum(np.linalg.norm(left, axis=-1, keepdims=True), 1e-9)
@@ -281,7 +273,7 @@ def refine_to_cue(motion: Motion, cue_joints: np.ndarray, cue_mask: np.ndarray, 
                     if _descends_from(k, end):
                         world[:, k] = world[:, sk.PARENTS[k]] @ rot[:, k]
             # feet keep their world rotation (planted feet stay flat): world[:, end] unchanged
-        rot = _to_local(world)
+        rot = local_rotations(world)
     rot = _low_pass_corrections(motion.rotations, rot, CORRECTION_SIGMA)
     root_shift = root[:, 1] - motion.root_positions[:, 1]
     out = Motion(rot, root, motion.fps, off.copy())

@@ -49,7 +49,7 @@ import numpy as np
 
 from anyact_runtime import skeleton as sk
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.motion import Motion
+from anyact_runtime.motion import Motion, local_rotations
 from anyact_runtime.rotations import quat_to_matrix, rotation_between
 
 from .mocap_readers import SourceTake
@@ -375,10 +375,7 @@ def retarget(take: SourceTake, rig: RigMap | str | None = None, *, grounded: boo
             d_src = np.where(ok[:, None], d_src, d_ours)
             w = rotation_between(d_ours, d_src) @ w
         world[:, j] = w
-    local = np.empty_like(world)
-    local[:, 0] = np.eye(3)
-    for j in range(1, sk.NUM_JOINTS):
-        local[:, j] = np.swapaxes(world[:, sk.PARENTS[j]], -1, -2) @ world[:, j]
+    local = local_rotations(world)
     src_leg = leg_length(wp, src)
     if not src_leg > 1e-6:
         raise RetargetError(f"{take.path}: the source's legs have zero length")

@@ -54,7 +54,7 @@ import numpy as np
 
 from anyact_runtime import skeleton as sk
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.motion import Motion, forward_kinematics
+from anyact_runtime.motion import Motion, forward_kinematics, local_rotations
 from anyact_runtime.rotations import axis_rotation, rotation_between, yaw_matrix
 
 __all__ = ["FAMILIES", "FPS", "GRAVITY", "PARAMETER_RANGES", "TEMPO_HZ", "SynthTake", "make_take",
@@ -361,15 +361,9 @@ def _two_bone(root: np.ndarray, target: np.ndarray, l1: float, l2: float, pole: 
     return _frame(h, -d1), _frame(h, -d2)
 
 
-_PARENT_OR_SELF = np.array([max(p, 0) for p in sk.PARENTS])
-
-
 def _to_local(g: np.ndarray) -> np.ndarray:
     """Body-axes world rotations (F, 22, 3, 3) -> local joint rotations: W = G W0, R_j = W_p^T W_j."""
-    w = g @ W0
-    loc = np.swapaxes(w[:, _PARENT_OR_SELF], -1, -2) @ w
-    loc[:, 0] = w[:, 0]
-    return loc
+    return local_rotations(g @ W0)
 
 
 def _arm_matrices(ch: dict, s: int) -> tuple[np.ndarray, ...]:
