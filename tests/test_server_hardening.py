@@ -18,6 +18,7 @@ import time
 
 import pytest
 
+from anyact_runtime.server.bench import drip, open_slow_sockets
 from tests.test_server import ServerProcess, db_rows, pid_alive, server_factory  # noqa: F401
 
 HEAD_S, REQUEST_S, PER_CLIENT = 2, 3, 16
@@ -54,37 +55,11 @@ def _answer(buf: bytes) -> tuple[int, dict]:
     return int(head.split(b" ", 2)[1]), (json.loads(body) if body.strip() else {})
 
 
-def _open_slow(port: int, n: int, distinct: bool) -> list[socket.socket]:
-    """``n`` sockets that send the start of a request head and then nothing; with ``distinct``
-    each from its own loopback address (127.0.1.x: 200 different clients)."""
-    out = []
-    for i in range(n):
-        s = socket.socket()
-        if distinct:
-            try:
-                s.bind((f"127.0.{1 + i // 250}.{1 + i % 250}", 0))
-            except OSError:
-                pass  # no such source address here: they all come from 127.0.0.1
-        s.connect(("127.0.0.1", port))
-        s.sendall(b"GET /health HTTP/1.1\r\nX-Slow: ")
-        out.append(s)
-    return out
-
-
 def test_200_slow_sockets_do_not_lock_out_health_or_new_jobs(guarded):
     srv = guarded
-    slow = _open_slow(srv.port, 100, distinct=False) + _open_slow(srv.port, 100, distinct=True)
+    slow = open_slow_sockets(srv.port, 100, distinct=False) + open_slow_sockets(srv.port, 100, distinct=True)
     stop = threading.Event()
-
-    def drip():  # one byte a second on every slow socket: a per-read timeout never fires
-        while not stop.wait(1.0):
-            for s in slow:
-                try:
-                    s.send(b"a")
-                except OSError:
-                    pass
-
-    t = threading.Thread(target=drip, daemon=True)
+    t = threading.Thread(target=drip, args=(slow, stop), daemon=True)  # a byte a second on each
     t.start()
     try:
         lat = []

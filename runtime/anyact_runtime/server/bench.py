@@ -161,11 +161,40 @@ def _pct(vals: list[float], q: float) -> float:
     return v[min(len(v) - 1, max(0, int(round(q * (len(v) - 1)))))]
 
 
+def open_slow_sockets(port: int, n: int, distinct: bool) -> list:
+    """``n`` sockets that send the start of a request head and then nothing; with ``distinct``
+    each from its own loopback address (127.0.1.x ...: n different clients, where the system has
+    them; otherwise they all come from 127.0.0.1)."""
+    import socket
+    out = []
+    for i in range(n):
+        s = socket.socket()
+        if distinct:
+            try:
+                s.bind((f"127.0.{1 + i // 250}.{1 + i % 250}", 0))
+            except OSError:
+                pass
+        s.connect(("127.0.0.1", port))
+        s.sendall(b"GET /health HTTP/1.1\r\nX-Slow: ")
+        out.append(s)
+    return out
+
+
+def drip(sockets: list, stop) -> None:
+    """One byte a second on every socket until ``stop`` (a threading.Event) is set: a per-read
+    timeout never fires (a thread target)."""
+    while not stop.wait(1.0):
+        for s in sockets:
+            try:
+                s.send(b"a")
+            except OSError:
+                pass
+
+
 def bench_slow_sockets(n_sockets: int = 200, n_health: int = 100, workers: int | None = None) -> dict:
     """Issue 13 target: with ``n_sockets`` slow sockets open (half from 127.0.0.1, half each from
     its own 127.0.1.x address; each sends the start of a request head, then a byte a second),
     ``/health`` p95 < 100 ms and a new job is accepted and finishes."""
-    import socket
     import threading
 
     from . import default_workers
@@ -174,25 +203,9 @@ def bench_slow_sockets(n_sockets: int = 200, n_health: int = 100, workers: int |
         srv = _Server(tmp, workers)
         slow, stop = [], threading.Event()
         try:
-            for i in range(n_sockets):
-                s = socket.socket()
-                if i % 2:
-                    try:
-                        s.bind((f"127.0.{1 + i // 500}.{1 + (i // 2) % 250}", 0))
-                    except OSError:
-                        pass
-                s.connect(("127.0.0.1", srv.port))
-                s.sendall(b"GET /health HTTP/1.1\r\nX-Slow: ")
-                slow.append(s)
-
-            def drip():
-                while not stop.wait(1.0):
-                    for s in slow:
-                        try:
-                            s.send(b"a")
-                        except OSError:
-                            pass
-            threading.Thread(target=drip, daemon=True).start()
+            slow = (open_slow_sockets(srv.port, n_sockets // 2, distinct=False)
+                    + open_slow_sockets(srv.port, n_sockets - n_sockets // 2, distinct=True))
+            threading.Thread(target=drip, args=(slow, stop), daemon=True).start()
             time.sleep(0.5)
             lat, codes = [], {}
             for _ in range(n_health):
