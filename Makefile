@@ -28,7 +28,7 @@ $(VENV)/.full: pyproject.toml
 demo: $(VENV)/.runtime
 	$(PY) -m anyact_runtime.cli demo -o demo_out
 
-$(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py training/anyact_training/captions.py training/anyact_training/mocap_readers.py training/anyact_training/retarget.py runtime/anyact_runtime/features.py runtime/anyact_runtime/motion.py runtime/anyact_runtime/bvh.py runtime/anyact_runtime/rotations.py
+$(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py training/anyact_training/captions.py training/anyact_training/mocap_readers.py training/anyact_training/retarget.py runtime/anyact_runtime/motion/features.py runtime/anyact_runtime/motion/motion.py runtime/anyact_runtime/motion/bvh.py runtime/anyact_runtime/motion/rotations.py
 	$(PY) -m anyact_training.data --shared $(SHARED) --out $(DATA)
 
 data: $(DATA)/processed/manifest.json
@@ -36,7 +36,7 @@ data: $(DATA)/processed/manifest.json
 # HDM05 retargeted onto our skeleton, for evaluation only (never mixed into training)
 .PHONY: ood-data
 ood-data: $(DATA)/ood/hdm05/index.json
-$(DATA)/ood/hdm05/index.json: $(VENV)/.full training/anyact_training/ood_data.py training/anyact_training/mocap_readers.py training/anyact_training/retarget.py runtime/anyact_runtime/rotations.py
+$(DATA)/ood/hdm05/index.json: $(VENV)/.full training/anyact_training/ood_data.py training/anyact_training/mocap_readers.py training/anyact_training/retarget.py runtime/anyact_runtime/motion/rotations.py
 	$(PY) -m anyact_training.ood_data --shared $(SHARED) --out $(DATA)
 
 test: $(VENV)/.full data render-deps browser-deps

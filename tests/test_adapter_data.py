@@ -16,11 +16,11 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("onnx")
 
 from anyact_export.generator import export_models, tiny_models  # noqa: E402
-from anyact_runtime import skeleton as sk  # noqa: E402
-from anyact_runtime.cue import normalize_local_3d  # noqa: E402
-from anyact_runtime.features import FPS, HIPS, facing_angles, features_to_motion, motion_to_features  # noqa: E402
-from anyact_runtime.motion import Motion  # noqa: E402
-from anyact_runtime.rotations import axis_rotation  # noqa: E402
+from anyact_runtime.cue.cue import normalize_local_3d  # noqa: E402
+from anyact_runtime.motion import skeleton as sk  # noqa: E402
+from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to_motion, motion_to_features  # noqa: E402
+from anyact_runtime.motion.motion import Motion  # noqa: E402
+from anyact_runtime.motion.rotations import axis_rotation  # noqa: E402
 from anyact_training import adapter_data, augment, tokens  # noqa: E402
 from anyact_training.common import save_checkpoint  # noqa: E402
 

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.features import facing_angles, features_to_motion, motion_to_features
-from anyact_runtime.metrics import dominant_frequency
-from anyact_runtime.motion import Motion
-from anyact_runtime.rotations import axis_rotation, euler_to_matrix, yaw_matrix
+from anyact_runtime.geometry.metrics import dominant_frequency
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.features import facing_angles, features_to_motion, motion_to_features
+from anyact_runtime.motion.motion import Motion
+from anyact_runtime.motion.rotations import axis_rotation, euler_to_matrix, yaw_matrix
 from anyact_training import augment as A
 from tests.test_projection import walking_figure
 

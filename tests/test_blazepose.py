@@ -10,11 +10,11 @@ import json
 import numpy as np
 import pytest
 
-from anyact_runtime.blazepose import TO_COCO17, BlazePoseHead, box_from_points, make_head, roi_from_alignment
-from anyact_runtime.heads import KeypointHead, detect_clip
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 from anyact_runtime.resources import models_dir
 from anyact_runtime.sessions import session
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.vfe.blazepose import TO_COCO17, BlazePoseHead, box_from_points, make_head, roi_from_alignment
+from anyact_runtime.vfe.heads import KeypointHead, detect_clip
 
 VFE = models_dir() / "vfe"
 
@@ -62,8 +62,8 @@ def test_router_uses_blazepose_for_humans():
 
 
 def test_finds_the_joints_of_a_synthetic_person(tmp_path):
-    from anyact_runtime.synthetic import procedural_figure, render_clip
-    from anyact_runtime.video import iter_frames
+    from anyact_runtime.testing.synthetic import procedural_figure, render_clip
+    from anyact_runtime.vfe.video import iter_frames
     clip = render_clip(procedural_figure(30), tmp_path / "person.mp4")
     head = BlazePoseHead()
     first = box_from_points({n: clip.joints[0, j] for j, n in enumerate(CUE_JOINT_NAMES) if clip.visible[0, j]})

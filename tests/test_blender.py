@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.motion import Motion
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.motion import Motion
 
 BLENDER = shutil.which("blender")
 

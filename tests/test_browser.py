@@ -44,7 +44,7 @@ def _need_browser():
 def webm_clip(tmp: Path):
     """The synthetic figure (known joints) rendered, then re-encoded as VP8 WebM: Chromium
     cannot decode OpenCV's mp4v MP4, and the page shows the clip in an HTML5 video."""
-    from anyact_runtime.synthetic import procedural_figure, render_clip
+    from anyact_runtime.testing.synthetic import procedural_figure, render_clip
     cv2.setNumThreads(1)
     clip = render_clip(procedural_figure(40, 20.0, sway_m=0.1), tmp / "fig.mp4", fps=20.0, size=(428, 240))
     cap = cv2.VideoCapture(str(clip.path))
@@ -179,7 +179,7 @@ def test_upload_click_submit_download(browser, tmp_path):
         assert job["result"]["extract"]["path"] == "track"
 
         # the same request through the runtime directly gives the same bytes
-        from anyact_runtime.generator import generate
+        from anyact_runtime.generation.generator import generate
         m = generate(text="a person does jumping jacks", video=str(clip_path), keypoints=kp, seed=0, cond_scale=4.0,
                      cue_scale=2.0, jump_height=1.2, arm_spread=10.0)
         m.save_bvh(tmp_path / "direct.bvh")

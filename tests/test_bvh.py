@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.bvh import parse_bvh, read_bvh
 from anyact_runtime.errors import BvhError
-from anyact_runtime.motion import Motion
-from anyact_runtime.rotations import euler_to_matrix, matrix_to_euler_zxy
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.bvh import parse_bvh, read_bvh
+from anyact_runtime.motion.motion import Motion
+from anyact_runtime.motion.rotations import euler_to_matrix, matrix_to_euler_zxy
 
 
 def random_motion(frames=30, seed=0, fps=20.0) -> Motion:
@@ -109,7 +109,7 @@ def test_bad_bvh_text_raises_named_error(text, reason):
 
 def test_unknown_joint_and_binary_file(tmp_path):
     m = random_motion(frames=3)
-    text = (m.to_bvh_data() and __import__("anyact_runtime.bvh", fromlist=["x"]).format_bvh(m.to_bvh_data()))
+    text = (m.to_bvh_data() and __import__("anyact_runtime.motion.bvh", fromlist=["x"]).format_bvh(m.to_bvh_data()))
     p = tmp_path / "renamed.bvh"
     p.write_text(text.replace("JOINT Head", "JOINT Skull"))
     with pytest.raises(BvhError, match=r"unknown joint.*Skull"):

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.features import FPS, features_to_motion
-from anyact_runtime.generator import BaseGenerator, SampleOptions, candidate_rngs
+from anyact_runtime.generation.generator import BaseGenerator, SampleOptions, candidate_rngs
+from anyact_runtime.motion.features import FPS, features_to_motion
 
 try:
     from anyact_runtime.resources import models_dir
 except ImportError:  # before the resolver moved to resources.py
-    from anyact_runtime.text import models_dir
+    from anyact_runtime.generation.text import models_dir
 
 
 # ------------------------------------------------------------------------------------------
@@ -119,7 +119,7 @@ shipped = pytest.mark.skipif(not (models_dir() / "condition" / "mask_transformer
 
 def _legacy_masked(logits_fn, n, mask_id, num_codes, uniform, steps, keep_ratio, temperature):
     """The single-sequence masked decoding loop as it was before candidates (frozen copy)."""
-    from anyact_runtime.sampling import LOCKED, filtered_sample, gumbel, num_masked_schedule, softmax, topk_keep
+    from anyact_runtime.generation.sampling import LOCKED, filtered_sample, gumbel, num_masked_schedule, softmax, topk_keep
     ids = np.full(n, mask_id, dtype=np.int64)
     scores = np.zeros(n, dtype=np.float32)
     k = topk_keep(num_codes, keep_ratio)
@@ -139,7 +139,7 @@ def _legacy_masked(logits_fn, n, mask_id, num_codes, uniform, steps, keep_ratio,
 def _legacy_tokens(gen: BaseGenerator, text_vec, uniform, opts: SampleOptions, n=None, cue_feat=None):
     """The pre-candidates loop: 3 rows u/t/tc in one cue-graph run (or 2 text rows), then the
     residual layers with 2 rows each; one sequence, straight session calls."""
-    from anyact_runtime.sampling import filtered_sample, guide, gumbel, topk_keep
+    from anyact_runtime.generation.sampling import filtered_sample, guide, gumbel, topk_keep
     vec2 = np.broadcast_to(text_vec, (2, 384)).astype(np.float32)
     if cue_feat is not None:
         n = cue_feat.shape[0] // gen.downsample
@@ -173,8 +173,8 @@ def _legacy_tokens(gen: BaseGenerator, text_vec, uniform, opts: SampleOptions, n
 @pytest.fixture(scope="module")
 def cue3s():
     """A 3 s cue: a generated walk filmed by a seeded camera (no data needed)."""
-    from anyact_runtime.generator import generate
-    from anyact_runtime.projection import project_cue
+    from anyact_runtime.generation.generator import generate
+    from anyact_runtime.geometry.projection import project_cue
     walk = generate(text="a person walks forward", seconds=3, seed=11)
     cue = project_cue(walk.joints(), FPS, np.random.default_rng(3))
     assert cue.num_frames == 60
@@ -189,7 +189,7 @@ def _bvh(motion, path):
 @shipped
 @pytest.mark.parametrize("split", [True, False])
 def test_k1_is_byte_identical_to_the_loop_before_candidates(tmp_path, cue3s, split, monkeypatch):
-    from anyact_runtime.generator import default_generator, generate
+    from anyact_runtime.generation.generator import default_generator, generate
     gen = default_generator()
     monkeypatch.setattr(gen, "split_cue_rows", split)
     text = "a person walks forward"
@@ -213,9 +213,9 @@ def test_k1_is_byte_identical_to_the_loop_before_candidates(tmp_path, cue3s, spl
 
 @shipped
 def test_best_of_4_returns_the_lowest_jd_min(cue3s):
-    from anyact_runtime.cue import normalized
-    from anyact_runtime.generator import generate
-    from anyact_runtime.metrics import jd_min
+    from anyact_runtime.cue.cue import normalized
+    from anyact_runtime.generation.generator import generate
+    from anyact_runtime.geometry.metrics import jd_min
     cj, cm = normalized(cue3s)
     one = generate(text="a person walks forward", cue=cue3s, seed=0, refine=0)  # the learned draws
     info: dict = {}
@@ -257,7 +257,7 @@ def test_candidate_seeds():
 
 @shipped
 def test_candidates_need_a_cue():
-    from anyact_runtime.generator import generate
+    from anyact_runtime.generation.generator import generate
     with pytest.raises(AnyActError, match="needs a cue"):
         generate(text="a person walks", seconds=2, candidates=3)
     with pytest.raises(AnyActError, match="candidates must be"):

@@ -8,10 +8,10 @@ import sys
 import numpy as np
 
 from anyact_runtime.cli import main
-from anyact_runtime.cue import Cue
-from anyact_runtime.features import FPS
-from anyact_runtime.motion import Motion
-from anyact_runtime.projection import AugmentParams, CameraParams, project_cue
+from anyact_runtime.cue.cue import Cue
+from anyact_runtime.geometry.projection import AugmentParams, CameraParams, project_cue
+from anyact_runtime.motion.features import FPS
+from anyact_runtime.motion.motion import Motion
 
 
 def test_metrics_with_matching_cue(tmp_path, raw_takes, capsys):

@@ -267,7 +267,7 @@ def test_shipped_cue_graph_agrees_with_the_base_graph():
     """Whatever the two graphs' storage, the cue graph's base part computes what the base graph
     does, so the runtime can take the u/t guidance rows from the base graph
     (BaseGenerator.split_rows_match; compact stores the cue graph only like the base graph)."""
-    from anyact_runtime.generator import BaseGenerator
+    from anyact_runtime.generation.generator import BaseGenerator
     gen = BaseGenerator()
     if not hasattr(gen, "split_rows_match"):
         pytest.skip("this runtime has no u/t split")

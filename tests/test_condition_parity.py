@@ -9,9 +9,9 @@ torch = pytest.importorskip("torch")
 
 from anyact_export.adapter import CueMaskGraph, export_cue_graph  # noqa: E402
 from anyact_export.generator import export_models, tiny_models  # noqa: E402
-from anyact_runtime.cue import Cue  # noqa: E402
+from anyact_runtime.cue.cue import Cue  # noqa: E402
 from anyact_runtime.errors import AnyActError  # noqa: E402
-from anyact_runtime.generator import BaseGenerator, SampleOptions  # noqa: E402
+from anyact_runtime.generation.generator import BaseGenerator, SampleOptions  # noqa: E402
 from anyact_runtime.sessions import session  # noqa: E402
 from anyact_training.adapters import Adapter  # noqa: E402
 from anyact_training.reference import reference_tokens  # noqa: E402

@@ -9,12 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from anyact_runtime.cue import normalized
-from anyact_runtime.features import FPS
-from anyact_runtime.generator import generate
-from anyact_runtime.metrics import jd_min
-from anyact_runtime.motion import Motion
-from anyact_runtime.projection import AugmentParams, project_cue
+from anyact_runtime.cue.cue import normalized
+from anyact_runtime.generation.generator import generate
+from anyact_runtime.geometry.metrics import jd_min
+from anyact_runtime.geometry.projection import AugmentParams, project_cue
+from anyact_runtime.motion.features import FPS
+from anyact_runtime.motion.motion import Motion
 from anyact_runtime.resources import models_dir
 
 COND = models_dir() / "condition"

@@ -1,11 +1,10 @@
-"""Cue type, .npz I/O, validation, resampling and normalisation (runtime/anyact_runtime/cue.py)."""
+"""Cue type, .npz I/O, validation, resampling and normalisation (runtime/anyact_runtime/cue/cue.py)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from anyact_runtime.cue import (CUE_FPS, Cue, CueError, normalize_cue_array, normalize_local_3d,
-                                normalized, resample_cue)
+from anyact_runtime.cue.cue import CUE_FPS, Cue, CueError, normalize_cue_array, normalize_local_3d, normalized, resample_cue
 
 
 def make_cue(n: int = 12, fps: float = 30.0, seed: int = 0) -> Cue:

@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 
 from anyact_runtime.cli import main
-from anyact_runtime.cue import Cue
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
-from anyact_runtime.synthetic import procedural_figure, render_clip
-from anyact_runtime.video import probe
+from anyact_runtime.cue.cue import Cue
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.testing.synthetic import procedural_figure, render_clip
+from anyact_runtime.vfe.video import probe
 
 
 def test_cue_from_synthetic_clip(tmp_path, capsys):

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.edits import follow_path, scale_jump, spread_arms
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.features import facing_angles
-from anyact_runtime.motion import Motion
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.edits import follow_path, scale_jump, spread_arms
+from anyact_runtime.motion.features import facing_angles
+from anyact_runtime.motion.motion import Motion
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from anyact_runtime import sessions
-from anyact_runtime.cue import normalized
-from anyact_runtime.metrics import dominant_frequency
-from anyact_runtime.skeleton import JOINT_INDEX
+from anyact_runtime.cue.cue import normalized
+from anyact_runtime.geometry.metrics import dominant_frequency
+from anyact_runtime.motion.skeleton import JOINT_INDEX
 from anyact_training import eval_ood as E
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from anyact_export.eval_vfe import REFERENCE, frame_score, load_reference, run_blazepose, score, whole_second_frames
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 
 from .conftest import SHARED
 

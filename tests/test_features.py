@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from anyact_runtime import features as F
-from anyact_runtime.motion import Motion
+from anyact_runtime.motion import features as F
+from anyact_runtime.motion.motion import Motion
 
 
 def test_round_trip_every_test_take(test_take_paths, tmp_path):

@@ -4,8 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anyact_runtime import AnyActError, generate, skeleton as sk
+from anyact_runtime import AnyActError, generate
 from anyact_runtime.cli import main
+from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.resources import models_dir
 
 pytestmark = pytest.mark.skipif(not (models_dir() / "base" / "base.json").exists(),
@@ -73,14 +74,14 @@ def test_demo_writes_a_bvh(tmp_path):
     out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "demo", "-o", str(tmp_path), "--json"],
                          capture_output=True, text=True, check=True)
     res = json.loads(out.stdout)
-    from anyact_runtime.motion import Motion
+    from anyact_runtime.motion.motion import Motion
     m = Motion.load_bvh(tmp_path / "demo.bvh")
     assert m.num_frames == res["frames"] == 100  # the 5 s demo clip at 20 fps
     assert res["extraction"]["path"] == "track" and res["extraction"]["valid_share"]["root"] > 0.3
     assert (tmp_path / "demo_cue.npz").is_file() and res["preview"]["frames"] == 100
     # the cue makes the motion follow the clip: closer to it than the text-only motion
-    from anyact_runtime.cue import Cue, normalized
-    from anyact_runtime.metrics import jd_min
+    from anyact_runtime.cue.cue import Cue, normalized
+    from anyact_runtime.geometry.metrics import jd_min
     cj, cm = normalized(Cue.load(tmp_path / "demo_cue.npz"))
     text_only = generate(text=res["prompt"], seconds=res["seconds"], seed=0)
     assert res["metrics"]["jd_min"] < jd_min(text_only.joints(), cj, cm)[0]
@@ -96,7 +97,7 @@ def test_cli_generate_errors(tmp_path, capsys):
 
 
 def test_edits_through_generate_and_cli(tmp_path):
-    from anyact_runtime.motion import Motion
+    from anyact_runtime.motion.motion import Motion
     plain = generate(text="a person walks forward", seconds=3, seed=0)
     spread = generate(text="a person walks forward", seconds=3, seed=0, arm_spread=0.0)
     assert np.allclose(plain.joints(), spread.joints(), atol=1e-9)

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from anyact_runtime.heads import HeadError, KeypointHead, OneEuro, decode_heatmaps, letterbox
-from anyact_runtime.keypoint_sets import AP10K, COCO17, FLIP_PAIRS, to_cue
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.cue.keypoint_sets import AP10K, COCO17, FLIP_PAIRS, to_cue
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.vfe.heads import HeadError, KeypointHead, OneEuro, decode_heatmaps, letterbox
 
 torch = pytest.importorskip("torch")
 

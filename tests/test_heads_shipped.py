@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from anyact_runtime.heads import THRESHOLD, KeypointHead, decode_heatmaps
 from anyact_runtime.resources import models_dir
+from anyact_runtime.vfe.heads import THRESHOLD, KeypointHead, decode_heatmaps
 
 VFE = models_dir() / "vfe"
 
@@ -25,7 +25,7 @@ def test_card_matches_graph(kind):
 @pytest.fixture(scope="module")
 def renders():
     pytest.importorskip("pyrender")
-    from anyact_runtime.synthetic import procedural_figure
+    from anyact_runtime.testing.synthetic import procedural_figure
     from anyact_training.synth_keypoints import SynthRenderer
     r = SynthRenderer(128)
     rng = np.random.default_rng(987654)
@@ -58,9 +58,10 @@ def test_router_tells_people_from_animals(tmp_path):
     import cv2
 
     from anyact_runtime.cli import DEMO_CLIP
+    from anyact_runtime.render.writers import open_writer
     from anyact_runtime.resources import examples_dir
-    from anyact_runtime.synthetic import open_writer, procedural_figure
-    from anyact_runtime.vfe import route
+    from anyact_runtime.testing.synthetic import procedural_figure
+    from anyact_runtime.vfe.router import route
     from anyact_training.synth_keypoints import SynthRenderer
     kind, scores = route(examples_dir() / DEMO_CLIP)
     assert kind == "animal" and scores["animal"] > scores["human"], scores

@@ -13,10 +13,11 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from anyact_runtime.cli import main  # noqa: E402
-from anyact_runtime.cue import Cue  # noqa: E402
-from anyact_runtime.skeleton import CUE_JOINT_NAMES  # noqa: E402
-from anyact_runtime.synthetic import open_writer, procedural_figure, render_clip  # noqa: E402
-from anyact_runtime.vfe import MIN_VALID_SHARE, SparseCueError, check_sparse, cue_report, extract_cue  # noqa: E402
+from anyact_runtime.cue.cue import Cue  # noqa: E402
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES  # noqa: E402
+from anyact_runtime.render.writers import open_writer  # noqa: E402
+from anyact_runtime.testing.synthetic import procedural_figure, render_clip  # noqa: E402
+from anyact_runtime.vfe.router import MIN_VALID_SHARE, SparseCueError, check_sparse, cue_report, extract_cue  # noqa: E402
 
 cv2.setNumThreads(1)
 FRAMES, DARK_FROM = 40, 12
@@ -95,7 +96,7 @@ def test_extract_cue_reports_and_stops(clips):
 
 
 def test_generate_and_cli_stop_unless_allowed(clips, tmp_path, capsys):
-    from anyact_runtime.generator import generate
+    from anyact_runtime.generation.generator import generate
     _, dark, kp = clips
     with pytest.raises(SparseCueError, match="keyframe would help"):
         generate(text="a person waves", video=dark, keypoints=kp)

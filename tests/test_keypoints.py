@@ -1,4 +1,4 @@
-"""User keypoint files (runtime/anyact_runtime/keypoints.py): the schema and a corpus of bad files."""
+"""User keypoint files (runtime/anyact_runtime/cue/keypoints.py): the schema and a corpus of bad files."""
 from __future__ import annotations
 
 import json
@@ -7,11 +7,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from anyact_runtime.cue.keypoints import (
+    MAX_FILE_BYTES,
+    Keyframe,
+    KeypointError,
+    keyframes_to_dict,
+    load_keypoints,
+    save_keypoints,
+)
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.keypoints import (MAX_FILE_BYTES, Keyframe, KeypointError, keyframes_to_dict,
-                                      load_keypoints, save_keypoints)
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
-from anyact_runtime.video import VideoInfo
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.vfe.video import VideoInfo
 
 INFO = VideoInfo(path=Path("clip.mp4"), fps=30.0, frame_count=100, width=854, height=480)
 

@@ -42,16 +42,22 @@ KNOWN_TRAINING_TO_EXPORT = {
 
 # ---- (c) the runtime's layers, lowest first; a module may import its own layer or lower ----------
 LAYERS: list[tuple[str, set[str]]] = [
-    # no project dependency but each other: errors, maths, the skeleton, model files and sessions
-    ("foundation", {"errors", "rotations", "skeleton", "progress", "sampling", "resources", "sessions",
-                    "windows"}),
-    # the motion/cue data types, their file formats, features, projection, metrics, video I/O
-    ("core", {"bvh", "motion", "features", "edits", "cue", "keypoint_sets", "keypoints", "projection",
-              "metrics", "video", "synthetic", "tracking_cases", "refine"}),
-    # components built on the core: text encoder, keypoint heads, tracking, the VFE, overlays, previews
-    ("components", {"text", "heads", "blazepose", "tracking", "vfe", "overlay", "preview"}),
-    # the generator: text / cue / video -> Motion
-    ("generation", {"generator"}),
+    # the top-level foundation modules: errors, progress bars, where the models are, onnxruntime sessions
+    ("foundation", {"errors", "progress", "resources", "sessions"}),
+    # motion/: the skeleton, rotations, the Motion type, BVH files, features, edits
+    ("motion", {"motion", "motion.*"}),
+    # cue/: the Cue and its normalisation, keypoints files, the heads' keypoint sets
+    ("cue", {"cue", "cue.*"}),
+    # geometry/: the camera model and projection, the JD view set, metrics
+    ("geometry", {"geometry", "geometry.*"}),
+    # vfe/: video input, tracking (path A), the learned heads and BlazePose (path B), the router
+    ("vfe", {"vfe", "vfe.*"}),
+    # render/: video writers, the cue overlay, motion previews
+    ("render", {"render", "render.*"}),
+    # testing/: synthetic test clips and the hard tracking cases (they write through render.writers)
+    ("testing", {"testing", "testing.*"}),
+    # generation/: text encoder, sampling, windows, refine, the generator (text / cue / video -> Motion)
+    ("generation", {"generation", "generation.*"}),
     # the batch server (every module under server/) and `anyact batch` (reuses the server's checks)
     ("server", {"server", "server.*", "batch"}),
     # entry points: the CLI and the package facade (anyact_runtime/__init__.py)
@@ -60,18 +66,18 @@ LAYERS: list[tuple[str, set[str]]] = [
 
 # (importer, imported) edges of anyact_runtime that break the layers or close a cycle, as of today
 KNOWN_LAYER_EXCEPTIONS = {
-    # Motion.render() imports preview.render lazily, and preview imports Motion: core -> components,
+    # Motion.render() imports preview.render lazily, and preview imports Motion: motion -> render,
     # and the only cycle in the graph. issue 12 §2 restructure removes this
-    ("anyact_runtime.motion", "anyact_runtime.preview"),
+    ("anyact_runtime.motion.motion", "anyact_runtime.render.preview"),
 }
 
 # ---- (d) reaching into a private name of another module, as of today: (file, module, name) -------
 KNOWN_PRIVATE = {
     # the jitter-free orthographic projection behind JD-Min, reused by the OOD evaluation
     # the worker drops the generator's cached default instance after warming it
-    ("runtime/anyact_runtime/server/worker.py", "anyact_runtime.generator", "_default"),
+    ("runtime/anyact_runtime/server/worker.py", "anyact_runtime.generation.generator", "_default"),
     # the cue augmentation reuses the projection's temporal smoothing
-    ("training/anyact_training/augment.py", "anyact_runtime.projection", "_gaussian_smooth"),
+    ("training/anyact_training/augment.py", "anyact_runtime.geometry.projection", "_gaussian_smooth"),
 }
 
 

@@ -1,4 +1,4 @@
-"""Known-answer tests for anyact_runtime.metrics (numpy only)."""
+"""Known-answer tests for anyact_runtime.geometry.metrics (numpy only)."""
 from __future__ import annotations
 
 import json
@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anyact_runtime import metrics as M
-from anyact_runtime.cue import normalize_cue_array
-from anyact_runtime.skeleton import CUE_JOINT_INDICES, CUE_MIRROR, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
+from anyact_runtime.cue.cue import normalize_cue_array
+from anyact_runtime.geometry import metrics as M
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_MIRROR, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 
 FPS = 20.0
 RUNTIME = Path(__file__).resolve().parents[1] / "runtime"
@@ -405,7 +405,7 @@ def test_bad_parameters_raise():
 
 
 def test_runtime_metrics_do_not_import_torch():
-    code = "import sys, anyact_runtime.metrics; assert 'torch' not in sys.modules, 'torch imported'"
+    code = "import sys, anyact_runtime.geometry.metrics; assert 'torch' not in sys.modules, 'torch imported'"
     env = {"PYTHONPATH": str(RUNTIME)}
     subprocess.run([sys.executable, "-c", code], check=True, env=env)
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.rotations import axis_rotation
+from anyact_runtime.motion.rotations import axis_rotation
 from anyact_training.mocap_readers import (
     INCH_M,
     MocapError,

@@ -106,7 +106,9 @@ def test_walk_covers_subpackages():
     # the old test used pkgutil.iter_modules, which never saw server/*
     assert "anyact_runtime.server" in MODULES
     assert "anyact_runtime.server.worker" in MODULES and "anyact_runtime.server.app" in MODULES
-    assert {"anyact_runtime.generator", "anyact_runtime.motion", "anyact_runtime.cli"} <= set(MODULES)
+    assert {"anyact_runtime.generation.generator", "anyact_runtime.motion.motion", "anyact_runtime.cli"} <= set(MODULES)
+    for pkg in ("motion", "cue", "geometry", "generation", "vfe", "render", "testing"):
+        assert f"anyact_runtime.{pkg}" in MODULES, pkg
     assert len(MODULES) >= 8
     assert len(set(MODULES)) == len(MODULES)
     assert set(_declared_packages()) <= set(MODULES)

@@ -1,4 +1,4 @@
-"""Motion previews (`Motion.render` / `anyact_runtime.preview.render`): both backends write
+"""Motion previews (`Motion.render` / `anyact_runtime.render.preview.render`): both backends write
 readable files of the right length and size, the body is drawn and the camera follows it, the
 side-by-side panel is time-aligned with the clip and its cue, the OpenCV fallback warns once,
 GIFs, and bad inputs."""
@@ -11,12 +11,12 @@ import cv2
 import numpy as np
 import pytest
 
-from anyact_runtime import preview as pv
-from anyact_runtime import skeleton as sk
-from anyact_runtime.cue import Cue
+from anyact_runtime.cue.cue import Cue
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.motion import Motion
-from anyact_runtime.synthetic import open_writer
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.motion import Motion
+from anyact_runtime.render import preview as pv
+from anyact_runtime.render.writers import open_writer
 
 SIZE = (160, 120)
 

@@ -1,4 +1,4 @@
-"""Pinhole cameras, random cameras, 2D augmentation and JD-Min views (runtime/anyact_runtime/projection.py)."""
+"""Pinhole cameras, random cameras, 2D augmentation and JD-Min views (runtime/anyact_runtime/geometry/projection.py)."""
 from __future__ import annotations
 
 import subprocess
@@ -8,11 +8,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.cue import Cue, CueError
-from anyact_runtime.projection import (
-    DEFAULT_SIZE, AugmentParams, Camera, CameraParams, augment_cue_2d, fixed_views, in_image,
-    look_at_camera, orthographic_view_project, project, project_cue, random_camera, view_rotation)
+from anyact_runtime.cue.cue import Cue, CueError
+from anyact_runtime.geometry.projection import (
+    DEFAULT_SIZE,
+    AugmentParams,
+    Camera,
+    CameraParams,
+    augment_cue_2d,
+    fixed_views,
+    in_image,
+    look_at_camera,
+    orthographic_view_project,
+    project,
+    project_cue,
+    random_camera,
+    view_rotation,
+)
+from anyact_runtime.motion import skeleton as sk
 
 FPS = 20.0
 
@@ -438,6 +450,6 @@ def test_view_rotation_and_orthographic_projection():
 
 def test_runtime_modules_do_not_import_torch():
     runtime = Path(__file__).resolve().parents[1] / "runtime"
-    code = ("import sys; sys.path.insert(0, %r); import anyact_runtime.cue, anyact_runtime.projection; "
+    code = ("import sys; sys.path.insert(0, %r); import anyact_runtime.cue.cue, anyact_runtime.geometry.projection; "
             "assert 'torch' not in sys.modules" % str(runtime))
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

@@ -300,7 +300,7 @@ def test_broken_initializer_is_named(tiny, tmp_path, rel, name, how):
 def test_merged_initializers_are_refused(tmp_path):
     """Untouched tiny_models(): torch.onnx stores all-ones LayerNorm weights once, so the probe's
     names are not all in the graph: a clear error, never silently misplaced weights."""
-    from anyact_export.generator import export_onnx, example_inputs
+    from anyact_export.generator import example_inputs, export_onnx
     mask = tiny_models(seed=0)[1]
     tokens, text, drop, lengths, _ = example_inputs(mask.c)  # as export_models writes the graph
     (tmp_path / "base").mkdir()

@@ -1,16 +1,16 @@
-"""Cue-fit refinement (anyact_runtime.refine): known answers on constructed motions, invariants
+"""Cue-fit refinement (anyact_runtime.generation.refine): known answers on constructed motions, invariants
 (bone lengths, root, planted feet, knee direction), the low-pass, bad inputs, and generate(refine=)."""
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.cue import Cue, normalize_cue_array
+from anyact_runtime.cue.cue import Cue, normalize_cue_array
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.metrics import JD_VIEWS, jd_min, jitter
-from anyact_runtime.projection import orthographic_view_project
-from anyact_runtime.motion import Motion
-from anyact_runtime.refine import refine_to_cue
-from anyact_runtime.rotations import axis_rotation
+from anyact_runtime.generation.refine import refine_to_cue
+from anyact_runtime.geometry.metrics import JD_VIEWS, jd_min, jitter
+from anyact_runtime.geometry.projection import orthographic_view_project
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.motion import Motion
+from anyact_runtime.motion.rotations import axis_rotation
 
 J = sk.JOINT_INDEX
 F = 40

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.motion import Motion
-from anyact_runtime.rotations import euler_to_matrix, rotation_between
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.motion import Motion
+from anyact_runtime.motion.rotations import euler_to_matrix, rotation_between
 from anyact_training.mocap_readers import SourceTake, read_asf_amc, read_bvh_take
 from anyact_training.retarget import (
     ASF31_RIG,

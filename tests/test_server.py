@@ -189,7 +189,7 @@ def server_factory(tmp_path):
 
 def direct_bvh(tmp_path: Path, name: str, **kw) -> bytes:
     """The same job through generate() in this process."""
-    from anyact_runtime.generator import generate
+    from anyact_runtime.generation.generator import generate
     m = generate(**kw)
     p = tmp_path / f"direct-{name}.bvh"
     m.save_bvh(p)
@@ -197,15 +197,15 @@ def direct_bvh(tmp_path: Path, name: str, **kw) -> bytes:
 
 
 def bvh_frames(data: bytes, tmp_path: Path) -> int:
-    from anyact_runtime.motion import Motion
+    from anyact_runtime.motion.motion import Motion
     p = tmp_path / f"check-{uuid.uuid4().hex}.bvh"
     p.write_bytes(data)
     return Motion.load_bvh(p).num_frames
 
 
 def make_cue_file(path: Path, frames: int = 48, fps: float = 20.0, seed: int = 0) -> Path:
-    from anyact_runtime.projection import project_cue
-    from anyact_runtime.synthetic import procedural_figure
+    from anyact_runtime.geometry.projection import project_cue
+    from anyact_runtime.testing.synthetic import procedural_figure
     cue = project_cue(procedural_figure(frames, fps), fps, np.random.default_rng(seed))
     cue.save(path)
     return path
@@ -326,9 +326,10 @@ def test_cue_jobs_identical_to_generate(server_factory, tmp_path):
 
 def test_video_job_with_keypoints_identical_to_generate(server_factory, tmp_path):
     import cv2
-    from anyact_runtime.cue import Cue
-    from anyact_runtime.skeleton import CUE_JOINT_NAMES
-    from anyact_runtime.synthetic import procedural_figure, render_clip
+
+    from anyact_runtime.cue.cue import Cue
+    from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+    from anyact_runtime.testing.synthetic import procedural_figure, render_clip
     cv2.setNumThreads(1)
     clip = render_clip(procedural_figure(30, 20.0, sway_m=0.1), tmp_path / "fig.mp4", fps=20.0, size=(320, 180))
     kp = {"frame": 0, "points": {n: [float(x), float(y)] for n, (x, y), ok in
@@ -422,7 +423,7 @@ def test_api_listing_cancel_queue_limit_and_downloads(server_factory, tmp_path):
 
 def test_preview_option_renders_a_file_or_warns(server_factory, tmp_path):
     import importlib.util
-    have_preview = importlib.util.find_spec("anyact_runtime.preview") is not None
+    have_preview = importlib.util.find_spec("anyact_runtime.render.preview") is not None
     srv = server_factory(workers=1).start()
     ids = []
     for fmt in (True, "gif"):
@@ -534,8 +535,9 @@ def test_graceful_stop_requeues_and_restart_finishes(server_factory):
 
 
 def test_cli_wiring_and_busy_data_dir(server_factory, tmp_path):
-    from anyact_runtime.server import add_cli
     import argparse
+
+    from anyact_runtime.server import add_cli
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="command")
     add_cli(sub)

@@ -13,9 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.test_video import write_video
-
 from tests.test_server import ServerProcess, make_cue_file, multipart
+from tests.test_video import write_video
 
 UPLOAD_MB = 12
 

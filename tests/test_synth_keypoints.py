@@ -16,9 +16,9 @@ import pytest
 if importlib.util.find_spec("pyrender") is None or importlib.util.find_spec("trimesh") is None:
     pytest.skip("pyrender / trimesh not installed", allow_module_level=True)
 
-from anyact_runtime.keypoint_sets import AP10K, COCO17  # noqa: E402
-from anyact_runtime.skeleton import JOINT_INDEX  # noqa: E402
-from anyact_runtime.synthetic import procedural_figure  # noqa: E402
+from anyact_runtime.cue.keypoint_sets import AP10K, COCO17  # noqa: E402
+from anyact_runtime.motion.skeleton import JOINT_INDEX  # noqa: E402
+from anyact_runtime.testing.synthetic import procedural_figure  # noqa: E402
 from anyact_training import synth_keypoints as sk  # noqa: E402
 
 PROCESSED = Path(__file__).resolve().parents[1] / "data" / "processed"

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from anyact_runtime import skeleton as sk
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.metrics import dominant_frequency
+from anyact_runtime.geometry.metrics import dominant_frequency
+from anyact_runtime.motion import skeleton as sk
 from anyact_training import synth_motion as sm
 
 J = sk.JOINT_INDEX

@@ -1,5 +1,5 @@
 """Text condition: WordPiece tokenizer parity, ONNX export parity, the shipped graph, prompt rules
-(runtime/anyact_runtime/text.py, export/anyact_export/text_encoder.py)."""
+(runtime/anyact_runtime/generation/text.py, export/anyact_export/text_encoder.py)."""
 from __future__ import annotations
 
 import json
@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.text import (MAX_LENGTH, TEXT_DIM, TextEncoder, TextError, WordPieceTokenizer,
-                                 default_model_dir)
+from anyact_runtime.generation.text import MAX_LENGTH, TEXT_DIM, TextEncoder, TextError, WordPieceTokenizer, default_model_dir
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 SHIPPED = default_model_dir()
@@ -231,8 +230,8 @@ def test_shipped_files_load_and_give_unit_vectors(shipped):
 
 
 def test_default_model_dir_and_env_override(monkeypatch, tmp_path):
-    import anyact_runtime.text as text
-    root = Path(text.__file__).resolve().parents[2]
+    import anyact_runtime.generation.text as text
+    root = Path(text.__file__).resolve().parents[3]
     monkeypatch.delenv("ANYACT_MODELS", raising=False)
     assert text.default_model_dir() == root / "models" / "text_encoder"
     assert text.DEFAULT_MODEL_DIR.name == "text_encoder"

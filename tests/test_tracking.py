@@ -1,4 +1,4 @@
-"""Path A tracker (runtime/anyact_runtime/tracking.py) on synthetic clips with known joints, plus a
+"""Path A tracker (runtime/anyact_runtime/vfe/tracking.py) on synthetic clips with known joints, plus a
 smoke test on a real clip of a dog.
 
 The synthetic scene (rendered once, 3 s at 30 fps, 854x480): a textured figure doing jumping
@@ -16,14 +16,14 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from anyact_runtime.cue import Cue  # noqa: E402
-from anyact_runtime.keypoints import Keyframe, KeypointError  # noqa: E402
-from anyact_runtime.motion import Motion  # noqa: E402
-from anyact_runtime.projection import look_at_camera, project  # noqa: E402
-from anyact_runtime.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
-from anyact_runtime.synthetic import fit_camera, procedural_figure, render_clip, render_motion  # noqa: E402
-from anyact_runtime.tracking import TrackerParams, TrackStats, _combine, track_keypoints  # noqa: E402
-from anyact_runtime.video import VideoError  # noqa: E402
+from anyact_runtime.cue.cue import Cue  # noqa: E402
+from anyact_runtime.cue.keypoints import Keyframe, KeypointError  # noqa: E402
+from anyact_runtime.geometry.projection import look_at_camera, project  # noqa: E402
+from anyact_runtime.motion.motion import Motion  # noqa: E402
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
+from anyact_runtime.testing.synthetic import fit_camera, procedural_figure, render_clip, render_motion  # noqa: E402
+from anyact_runtime.vfe.tracking import TrackerParams, TrackStats, _combine, track_keypoints  # noqa: E402
+from anyact_runtime.vfe.video import VideoError  # noqa: E402
 from tests.conftest import SHARED  # noqa: E402
 
 cv2.setNumThreads(1)
@@ -266,7 +266,7 @@ def test_real_dog_clip_smoke():
 
 @pytest.fixture(scope="module")
 def hard(tmp_path_factory):
-    from anyact_runtime.tracking_cases import CASES, hard_case
+    from anyact_runtime.testing.tracking_cases import CASES, hard_case
     tmp = tmp_path_factory.mktemp("hard")
     return {name: hard_case(name, tmp / f"{name}.mp4", frames=45) for name in CASES}
 
@@ -288,7 +288,7 @@ def test_hard_cases_patch_beats_point(hard, name, min_valid, min_within5):
 
 
 def test_root_fallback_unit():
-    from anyact_runtime.tracking import _root_fallback
+    from anyact_runtime.vfe.tracking import _root_fallback
     m = 20
     joints = np.zeros((m, 10, 2))
     joints[:, 0] = np.stack([np.arange(m) * 2.0, np.full(m, 50.0)], 1)       # root moves right
@@ -312,7 +312,7 @@ def test_root_fallback_unit():
 def test_root_fallback_keeps_frames_of_a_covered_root(tmp_path):
     """The hips pass behind a banner: the root is estimated from the other joints, so the cue's
     normalisation does not blank frames whose head and limbs are tracked."""
-    from anyact_runtime.cue import normalized
+    from anyact_runtime.cue.cue import normalized
     joints = procedural_figure(45, FPS, sway_m=0.0)
     joints[..., 0] += 0.6 * (np.arange(45) / FPS)[:, None]
     cam = look_at_camera(np.array([0.45, 1.0, 3.4]), np.array([0.45, 0.95, 0.0]), 0.0, 700.0, SIZE)

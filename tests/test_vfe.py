@@ -5,12 +5,12 @@ import cv2
 import numpy as np
 import pytest
 
+from anyact_runtime.cue.keypoint_sets import AP10K, COCO17
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.generator import generate
-from anyact_runtime.keypoint_sets import AP10K, COCO17
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
-from anyact_runtime.synthetic import procedural_figure, render_clip
-from anyact_runtime.vfe import RouterError, extract_cue
+from anyact_runtime.generation.generator import generate
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.testing.synthetic import procedural_figure, render_clip
+from anyact_runtime.vfe.router import RouterError, extract_cue
 
 torch = pytest.importorskip("torch")
 

@@ -1,4 +1,4 @@
-"""Video input (runtime/anyact_runtime/video.py): probing, streaming and every rejection."""
+"""Video input (runtime/anyact_runtime/vfe/video.py): probing, streaming and every rejection."""
 from __future__ import annotations
 
 import os
@@ -10,8 +10,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from anyact_runtime.errors import AnyActError  # noqa: E402
-from anyact_runtime.video import (MAX_SECONDS, VideoError, VideoInfo, iter_frames,  # noqa: E402
-                                  probe)
+from anyact_runtime.vfe.video import MAX_SECONDS, VideoError, VideoInfo, iter_frames, probe  # noqa: E402
 from tests.conftest import SHARED  # noqa: E402
 
 cv2.setNumThreads(1)

@@ -21,11 +21,11 @@ import shutil
 import subprocess
 import sys
 import time
-import tomllib
 import zipfile
 from pathlib import Path
 
 import pytest
+import tomllib
 
 from anyact_runtime import resources
 from anyact_runtime.errors import AnyActError
@@ -49,7 +49,7 @@ def test_resolver_finds_the_package_data(monkeypatch):
     assert resources.model_path("base", "base.json").is_file()
     assert resources.example_path(DEMO_CLIP).is_file() and resources.example_path(DEMO_KEYPOINTS).is_file()
     assert resources.examples_dir() == resources.example_path(DEMO_CLIP).parent
-    from anyact_runtime.text import DEFAULT_MODEL_DIR
+    from anyact_runtime.generation.text import DEFAULT_MODEL_DIR
     assert DEFAULT_MODEL_DIR == m / "text_encoder"
 
 
@@ -58,7 +58,7 @@ def test_resolver_env_overrides_and_errors(monkeypatch, tmp_path):
     monkeypatch.setenv("ANYACT_EXAMPLES", str(tmp_path))
     assert resources.models_dir() == tmp_path and resources.model_path("vfe", "human.onnx") == tmp_path / "vfe" / "human.onnx"
     assert resources.example_path("keypoints/cockatoo.json") == tmp_path / "keypoints" / "cockatoo.json"
-    from anyact_runtime.generator import BaseGenerator
+    from anyact_runtime.generation.generator import BaseGenerator
     with pytest.raises(AnyActError, match="base generator not found"):
         BaseGenerator()
     monkeypatch.setenv("ANYACT_MODELS", str(tmp_path / "nowhere"))

@@ -12,17 +12,17 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from anyact_runtime.cli import main  # noqa: E402
-from anyact_runtime.cue import Cue  # noqa: E402
+from anyact_runtime.cue.cue import Cue  # noqa: E402
 from anyact_runtime.errors import AnyActError  # noqa: E402
-from anyact_runtime.projection import look_at_camera, project  # noqa: E402
+from anyact_runtime.generation.sampling import masked_decode_batch, residual_decode_batch  # noqa: E402
+from anyact_runtime.generation.windows import OVERLAP_TOKENS, plan_windows, seam_jerk, seams  # noqa: E402
+from anyact_runtime.geometry.projection import look_at_camera, project  # noqa: E402
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
 from anyact_runtime.resources import models_dir  # noqa: E402
-from anyact_runtime.sampling import masked_decode_batch, residual_decode_batch  # noqa: E402
-from anyact_runtime.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
-from anyact_runtime.synthetic import procedural_figure, render_clip  # noqa: E402
-from anyact_runtime.tracking import TrackingError, track_keypoints  # noqa: E402
-from anyact_runtime.vfe import extract_cue, frame_range  # noqa: E402
-from anyact_runtime.video import probe  # noqa: E402
-from anyact_runtime.windows import OVERLAP_TOKENS, plan_windows, seam_jerk, seams  # noqa: E402
+from anyact_runtime.testing.synthetic import procedural_figure, render_clip  # noqa: E402
+from anyact_runtime.vfe.router import extract_cue, frame_range  # noqa: E402
+from anyact_runtime.vfe.tracking import TrackingError, track_keypoints  # noqa: E402
+from anyact_runtime.vfe.video import probe  # noqa: E402
 
 cv2.setNumThreads(1)
 shipped = pytest.mark.skipif(not (models_dir() / "condition" / "mask_transformer_cue.onnx").is_file(),
@@ -86,7 +86,7 @@ def _long_cue(seconds: float, fps: float = 20.0) -> Cue:
 
 @shipped
 def test_a_14s_cue_generates_a_14s_motion_without_seams():
-    from anyact_runtime.generator import generate
+    from anyact_runtime.generation.generator import generate
     cue = _long_cue(14.0)
     ratios = []
     for seed in range(3):
@@ -156,7 +156,7 @@ def test_stretch_tracking_and_extract(clip, tmp_path, capsys):
 
 @shipped
 def test_generate_stretch(clip):
-    from anyact_runtime.generator import generate
+    from anyact_runtime.generation.generator import generate
     c, kp = clip
     info: dict = {}
     m = generate(text="a person does jumping jacks", video=c.path, keypoints=kp, start=0.5, end=1.7, info=info)

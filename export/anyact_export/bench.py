@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from anyact_runtime.features import FPS, features_to_motion
-from anyact_runtime.generator import BaseGenerator, SampleOptions
+from anyact_runtime.generation.generator import BaseGenerator, SampleOptions
+from anyact_runtime.motion.features import FPS, features_to_motion
 from anyact_training.generator import MaskTransformer, ResidualTransformer, TransformerConfig
 from anyact_training.reference import reference_tokens
 
@@ -50,7 +50,7 @@ def cue_variants(gen: BaseGenerator, vec: np.ndarray, cue_feat: np.ndarray, opts
     """The cue-guided loop (masked steps + residual layers) at K = 1 and K = 4 candidates, split
     and batched rows, interleaved (the order rotates every repeat); medians and ratios of
     per-repeat times. Also checks that both layouts give the same tokens."""
-    from anyact_runtime.generator import candidate_rngs
+    from anyact_runtime.generation.generator import candidate_rngs
 
     def loop(k, split):
         return gen.sample_tokens_cue_batch(vec, cue_feat, [g.random for g in candidate_rngs(0, k)], opts, split=split)
@@ -66,10 +66,10 @@ def cue_variants(gen: BaseGenerator, vec: np.ndarray, cue_feat: np.ndarray, opts
     t = {v: np.asarray(x) for v, x in ts.items()}
     med = lambda x: float(np.median(x))  # noqa: E731
     tokens = gen.sample_tokens_cue_batch(vec, cue_feat, [g.random for g in candidate_rngs(0, 4)], opts)
-    from anyact_runtime.features import features_to_motion as f2m
+    from anyact_runtime.motion.features import features_to_motion as f2m
 
     def rank():  # the best-of-4 choice after the loop: one decoder run for 4, FK, JD-Min of each
-        from anyact_runtime.metrics import jd_min
+        from anyact_runtime.geometry.metrics import jd_min
         cj = cue_feat[:, :20].reshape(-1, 10, 2)
         cm = cue_feat[:, 20:] > 0.5
         return [jd_min(f2m(f, FPS).joints(), cj, cm)[0] for f in gen.decode_batch(tokens)]
@@ -77,7 +77,7 @@ def cue_variants(gen: BaseGenerator, vec: np.ndarray, cue_feat: np.ndarray, opts
     t_rank, _ = timed(rank, repeats)
 
     def refine():  # the cue-fit refinement (off by default) of one decoded motion against the cue
-        from anyact_runtime.refine import refine_to_cue
+        from anyact_runtime.generation.refine import refine_to_cue
         cj = cue_feat[:, :20].reshape(-1, 10, 2)
         cm = cue_feat[:, 20:] > 0.5
         return refine_to_cue(one, cj, cm, 1.0)

@@ -1,7 +1,7 @@
 """`make bench`: the whole product call, video -> BVH, per stage, on 2 threads (torch-free).
 
 A 10 s, 30 fps, 854x480 clip is rendered by the project's own code (the procedural figure of
-:mod:`anyact_runtime.synthetic`) into a temporary folder; then, for each extraction path
+:mod:`anyact_runtime.testing.synthetic`) into a temporary folder; then, for each extraction path
 (tracking from keypoints on frame 0; the learned human head when models/vfe ships it), the
 stages are timed one by one: video feature extraction (probe + decoding + tracking or the head
 on every frame), text encoding, the cue-guided sampling loop (three rows u/t/tc), decoding to
@@ -33,13 +33,13 @@ def _best(fn, repeats):
 def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: int = 2, threads: int = 2) -> dict:
     import cv2
 
-    from anyact_runtime.features import FPS, features_to_motion
     from anyact_runtime.errors import AnyActError
-    from anyact_runtime.generator import SampleOptions, default_generator, generate
-    from anyact_runtime.heads import HeadError, KeypointHead
-    from anyact_runtime.skeleton import CUE_JOINT_NAMES
-    from anyact_runtime.synthetic import fit_camera, procedural_figure, render_clip
-    from anyact_runtime.vfe import extract_cue
+    from anyact_runtime.generation.generator import SampleOptions, default_generator, generate
+    from anyact_runtime.motion.features import FPS, features_to_motion
+    from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+    from anyact_runtime.testing.synthetic import fit_camera, procedural_figure, render_clip
+    from anyact_runtime.vfe.heads import HeadError, KeypointHead
+    from anyact_runtime.vfe.router import extract_cue
 
     cv2.setNumThreads(threads)
     text = "a person does jumping jacks"
@@ -64,8 +64,8 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
             except AnyActError as e:
                 # the head ran on every frame but found no root on this (OpenCV-drawn) figure:
                 # time the head stage alone and generate from the tracked cue
-                from anyact_runtime.heads import detect_clip
-                from anyact_runtime.video import iter_frames
+                from anyact_runtime.vfe.heads import detect_clip
+                from anyact_runtime.vfe.video import iter_frames
                 head = KeypointHead(kw["path"])
                 t_vfe, _ = _best(lambda: detect_clip(head, (f for _, f in iter_frames(clip.path)), fps), repeats)
                 res.setdefault("notes", []).append(f"{name}: {str(e).split(':')[1].strip()} (head stage timed "
@@ -93,7 +93,7 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
         for note in res.get("notes", []):
             print("  note:", note)
         # previews of the last motion, 480x360, per frame, each backend
-        from anyact_runtime.preview import render
+        from anyact_runtime.render.preview import render
         res["preview_ms_per_frame"] = {}
         for backend in ("opencv", "pyrender"):
             try:

@@ -1,12 +1,12 @@
 """Benchmark of path A of the Versatile Feature Extractor (keypoint tracking), torch-free.
 
 Renders a synthetic clip (default 10 s, 30 fps, 854x480: the procedural jumping-jacks figure of
-:func:`anyact_runtime.synthetic.procedural_figure`, or a mocap take with ``--bvh``, filmed by a
+:func:`anyact_runtime.testing.synthetic.procedural_figure`, or a mocap take with ``--bvh``, filmed by a
 subject-following camera) into a temporary directory, gives the tracker the true joints on the
 keyframes, and prints, per keyframe setting, the accuracy on the points it reports valid (median
 and mean pixel error, share within 5 px, max), the share of visible joints it reports valid, how
 often it reports a hidden joint, and the tracking speed: output frames per second of wall time
-for the whole :func:`~anyact_runtime.tracking.track_keypoints` call (probe, decoding, both
+for the whole :func:`~anyact_runtime.vfe.tracking.track_keypoints` call (probe, decoding, both
 passes), with OpenCV on ``--threads`` (2) threads.
 
     python -m anyact_export.bench_vfe [--seconds 10] [--bvh TAKE.bvh] [--json out.json]
@@ -26,8 +26,8 @@ __all__ = ["bench_tracking", "main"]
 
 
 def _keyframes(clip, frames):
-    from anyact_runtime.keypoints import Keyframe
-    from anyact_runtime.skeleton import CUE_JOINT_NAMES
+    from anyact_runtime.cue.keypoints import Keyframe
+    from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
     return [Keyframe(int(f), {n: clip.point(int(f), n) for j, n in enumerate(CUE_JOINT_NAMES)
                               if clip.visible[int(f), j]}) for f in frames]
 
@@ -43,9 +43,9 @@ def bench_tracking(seconds: float = 10.0, fps: float = 30.0, size: tuple[int, in
     """
     import cv2
 
-    from anyact_runtime.motion import Motion
-    from anyact_runtime.synthetic import fit_camera, procedural_figure, render_clip
-    from anyact_runtime.tracking import track_keypoints
+    from anyact_runtime.motion.motion import Motion
+    from anyact_runtime.testing.synthetic import fit_camera, procedural_figure, render_clip
+    from anyact_runtime.vfe.tracking import track_keypoints
 
     cv2.setNumThreads(int(threads))
     frames = int(round(seconds * fps))

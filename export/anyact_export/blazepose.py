@@ -59,7 +59,7 @@ def convert(tflite: Path, onnx_path: Path) -> None:
 
 def _render_crop() -> np.ndarray:
     """A 256 x 256 RGB crop of one of our own synthetic renders of a person (for parity)."""
-    from anyact_runtime.synthetic import procedural_figure, render_clip
+    from anyact_runtime.testing.synthetic import procedural_figure, render_clip
     with tempfile.TemporaryDirectory() as d:
         clip = render_clip(procedural_figure(8), Path(d) / "p.mp4")
         import cv2
@@ -154,7 +154,7 @@ def main(argv=None) -> int:
         "landmarks_to_coco17": [0, 2, 5, 7, 8, 11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28],
         "coco17_names": ["nose", "l_eye", "r_eye", "l_ear", "r_ear", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow",
                          "l_wrist", "r_wrist", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle"],
-        "runtime": "anyact_runtime.blazepose.BlazePoseHead (crop from the previous frame's landmarks)",
+        "runtime": "anyact_runtime.vfe.blazepose.BlazePoseHead (crop from the previous frame's landmarks)",
         "sha256": _sha256(graph),
         "bytes": graph.stat().st_size,
     }

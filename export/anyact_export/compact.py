@@ -265,7 +265,7 @@ def _sibling(graph: Path, kind: str) -> Path:
 
 
 def _text_vectors(graph: Path, prompts) -> list[np.ndarray]:
-    from anyact_runtime.text import TEXT_DIM, TextEncoder
+    from anyact_runtime.generation.text import TEXT_DIM, TextEncoder
     enc = TextEncoder(_sibling(graph, "text_encoder"))
     return [np.zeros(TEXT_DIM, np.float32) if p is None else enc.encode([p])[0] for p in prompts]
 
@@ -276,7 +276,7 @@ def _lengths(max_tokens: int) -> list[int]:
 
 def _token_parity(graph: Path, cand_dir: Path, prompts=PROMPTS + (None,), seeds=SEEDS) -> dict:
     """Text-only sampling (base layer + residual layers): identical tokens for the same draws."""
-    from anyact_runtime.generator import BaseGenerator, SampleOptions
+    from anyact_runtime.generation.generator import BaseGenerator, SampleOptions
     ref, cand = BaseGenerator(graph.parent), BaseGenerator(cand_dir)
     cases = differ = 0
     worst = 0.0
@@ -303,8 +303,8 @@ def parity_cues(max_tokens: int, downsample: int = 4, fps: float = 20.0, demo: b
     """The cues of the cue-graph check: a procedural figure filmed by seeded random cameras at a
     few lengths (with the runtime's default 2D augmentation), and the shipped demo clip's
     tracked cue when ``demo`` (the product's own path)."""
-    from anyact_runtime.projection import project_cue
-    from anyact_runtime.synthetic import procedural_figure
+    from anyact_runtime.geometry.projection import project_cue
+    from anyact_runtime.testing.synthetic import procedural_figure
     cues = []
     for i, n in enumerate(_lengths(max_tokens)):
         joints = procedural_figure(n * downsample, fps, seed=i)
@@ -312,7 +312,7 @@ def parity_cues(max_tokens: int, downsample: int = 4, fps: float = 20.0, demo: b
     if demo:
         from anyact_runtime.cli import DEMO_CLIP, DEMO_KEYPOINTS
         from anyact_runtime.resources import example_path
-        from anyact_runtime.vfe import extract_cue
+        from anyact_runtime.vfe.router import extract_cue
         clip = example_path(DEMO_CLIP)
         if clip.is_file() and max_tokens * downsample / fps >= 5.0:  # the clip lasts 5 s
             cues.append(extract_cue(clip, example_path(DEMO_KEYPOINTS))[0])
@@ -322,7 +322,7 @@ def parity_cues(max_tokens: int, downsample: int = 4, fps: float = 20.0, demo: b
 def _cue_parity(graph: Path, cand_dir: Path, prompts=PROMPTS[:6] + (None,), seeds=SEEDS, demo: bool = True) -> dict:
     """Cue-guided sampling (two-scale guidance on the base layer, then the residual layers):
     identical tokens for the same draws, for several cues and prompts."""
-    from anyact_runtime.generator import BaseGenerator, SampleOptions
+    from anyact_runtime.generation.generator import BaseGenerator, SampleOptions
     base = _sibling(graph, "base")
     ref, cand = BaseGenerator(base, cue_model_dir=graph.parent), BaseGenerator(base, cue_model_dir=cand_dir)
     cues = [ref.cue_features(c) for c in parity_cues(ref.max_tokens, ref.downsample, demo=demo)]
@@ -346,7 +346,7 @@ def _cue_parity(graph: Path, cand_dir: Path, prompts=PROMPTS[:6] + (None,), seed
 
 def _length_parity(graph: Path, cand_dir: Path, prompts=PROMPTS + (None,), seeds=tuple(range(20))) -> dict:
     """The sampled motion length (``seconds=None``): identical for the same seeds."""
-    from anyact_runtime.generator import BaseGenerator
+    from anyact_runtime.generation.generator import BaseGenerator
     ref, cand = BaseGenerator(graph.parent), BaseGenerator(cand_dir)
     cases = differ = 0
     worst = 0.0
@@ -368,8 +368,8 @@ def _decoder_parity(graph: Path, cand_dir: Path, prompts=PROMPTS, seeds=SEEDS[:2
     """Sampled tokens (the text-only loop) decoded by both: the features, the root-relative
     joint positions (FK of the features) and the hips' trajectory, which integrates the root
     velocities (so its bar grows with the distance travelled)."""
-    from anyact_runtime.features import FPS, features_to_motion
-    from anyact_runtime.generator import BaseGenerator, SampleOptions
+    from anyact_runtime.generation.generator import BaseGenerator, SampleOptions
+    from anyact_runtime.motion.features import FPS, features_to_motion
     ref, cand = BaseGenerator(graph.parent), BaseGenerator(cand_dir)
     feat = local = drift = ratio = 0.0
     cases = 0
@@ -405,8 +405,8 @@ def _text_parity(graph: Path, cand_dir: Path, prompts=TEXT_PARITY_PROMPTS, min_c
                  token_prompts=PROMPTS, seeds=SEEDS) -> dict:
     """Prompt vectors (cosine), then what matters downstream: the tokens the shipped base
     generator samples from them with the same draws."""
-    from anyact_runtime.generator import BaseGenerator, SampleOptions
-    from anyact_runtime.text import TextEncoder
+    from anyact_runtime.generation.generator import BaseGenerator, SampleOptions
+    from anyact_runtime.generation.text import TextEncoder
     ref, cand = TextEncoder(graph.parent), TextEncoder(cand_dir)
     a, b = ref.encode(list(prompts)), cand.encode(list(prompts))
     cos = (a * b).sum(1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
@@ -431,8 +431,8 @@ def parity_frames(limit: int = 40) -> list[np.ndarray]:
     procedural figure rendered by the runtime's synthetic renderer (a person), ``limit`` each."""
     from anyact_runtime.cli import DEMO_CLIP
     from anyact_runtime.resources import example_path
-    from anyact_runtime.synthetic import procedural_figure, render_clip
-    from anyact_runtime.video import iter_frames
+    from anyact_runtime.testing.synthetic import procedural_figure, render_clip
+    from anyact_runtime.vfe.video import iter_frames
     frames = []
     clip = example_path(DEMO_CLIP)
     if clip.is_file():
@@ -448,7 +448,7 @@ def _keypoint_parity(graph: Path, cand_dir: Path, frames=None, tolerance_px=KEYP
     confident keypoints (either graph >= the runtime's threshold) in frame pixels."""
     import cv2
 
-    from anyact_runtime.heads import THRESHOLD, KeypointHead, decode_heatmaps, letterbox
+    from anyact_runtime.vfe.heads import THRESHOLD, KeypointHead, decode_heatmaps, letterbox
     kind = graph.stem
     ref, cand = KeypointHead(kind, graph.parent), KeypointHead(kind, cand_dir)
     frames = parity_frames() if frames is None else frames

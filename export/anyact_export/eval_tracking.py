@@ -1,6 +1,6 @@
 """Tracking (path A) before/after: the single-pixel tracker of issue 5 (``method="point"``) and
 the patch tracker of issue 11 (``method="patch"``, the default), on the shared real clips from
-their frame-0 keypoints only and on the hard synthetic cases (:mod:`anyact_runtime.tracking_cases`).
+their frame-0 keypoints only and on the hard synthetic cases (:mod:`anyact_runtime.testing.tracking_cases`).
 
 Real clips (``../shared/data/videos``, keypoints ``examples/keypoints/<clip>.json``, the first
 keyframe only): per clicked joint the valid share, the mean over them, the root's share, the
@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from anyact_runtime.keypoints import Keyframe, load_keypoints
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
-from anyact_runtime.tracking import TrackerParams, track_keypoints
-from anyact_runtime.tracking_cases import CASES, hard_case
-from anyact_runtime.video import probe
+from anyact_runtime.cue.keypoints import Keyframe, load_keypoints
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.testing.tracking_cases import CASES, hard_case
+from anyact_runtime.vfe.tracking import TrackerParams, track_keypoints
+from anyact_runtime.vfe.video import probe
 
 CLIPS = ("dlclive_dog_clip.avi", "sam2_dog_walkway.mp4", "cockatoo.mp4", "davis_blackswan.mp4")
 METHODS = ("point", "patch")
@@ -127,7 +127,7 @@ def main(argv=None) -> int:
     for clip, r in res["real"].items():
         for m in METHODS:
             L.append(f"* {clip}, {m}: " + ", ".join(f"{n} {v:.2f}" for n, v in r[m]["valid_share"].items()))
-    L += ["", "## Hard synthetic cases (known tracks; `anyact_runtime.tracking_cases`, 60 frames at 30 fps, 640x360)\n",
+    L += ["", "## Hard synthetic cases (known tracks; `anyact_runtime.testing.tracking_cases`, 60 frames at 30 fps, 640x360)\n",
           "| case | method | valid share of visible joints | median error px | valid within 5 px | valid while hidden | "
           "valid out of frame | s |", "|---|---|---|---|---|---|---|---|"]
     for name, r in res["synthetic"].items():

@@ -16,14 +16,14 @@ joints the method reports at all.
 
 Rows per clip:
 
-* ``track, frame-0 keypoints``: :func:`~anyact_runtime.tracking.track_keypoints` from the
+* ``track, frame-0 keypoints``: :func:`~anyact_runtime.vfe.tracking.track_keypoints` from the
   reference points of frame 0 alone, scored on every other annotated frame;
 * ``track, keyframes every 1 s``: keyframes = the annotated frames on whole seconds
   (``round(k * fps)``), scored on the annotated frames between them (never on a keyframe);
   ``valid share``: the cue's mask over all frames and the joints the keyframes give;
 * ``human head`` / ``animal head``: the synthetic-trained heads (``models/vfe/{human,animal}.onnx``)
-  on every frame (:func:`~anyact_runtime.heads.detect_clip`);
-* ``blazepose (first box from frame-0 keypoints)``: :class:`~anyact_runtime.blazepose.BlazePoseHead`,
+  on every frame (:func:`~anyact_runtime.vfe.heads.detect_clip`);
+* ``blazepose (first box from frame-0 keypoints)``: :class:`~anyact_runtime.vfe.blazepose.BlazePoseHead`,
   its first crop from the frame-0 reference points (as from clicked keypoints);
 * ``blazepose (first box from the human head)``: the same with no keypoints;
 * ``router``: ``extract_cue(video)`` with no keypoints (the product's automatic path), scored as it
@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 from anyact_runtime.resources import examples_dir
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
 
 REFERENCE = examples_dir() / "reference" / "reference.json"
 PCK_ALPHA = 0.1
@@ -121,15 +121,15 @@ def _keyframes(clip_ref: dict, frames) -> dict:
 
 
 def run_tracking(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.ndarray, float]:
-    from anyact_runtime.tracking import track_keypoints
+    from anyact_runtime.vfe.tracking import track_keypoints
     t0 = time.perf_counter()
     cue = track_keypoints(video, _keyframes(clip_ref, frames), max_seconds=None)
     return cue.joints, cue.mask, time.perf_counter() - t0
 
 
 def run_head(video: Path, head) -> tuple[np.ndarray, np.ndarray, float]:
-    from anyact_runtime.heads import detect_clip
-    from anyact_runtime.video import iter_frames, probe
+    from anyact_runtime.vfe.heads import detect_clip
+    from anyact_runtime.vfe.video import iter_frames, probe
     info = probe(video, max_seconds=None)
     t0 = time.perf_counter()
     joints, mask, _ = detect_clip(head, (f for _, f in iter_frames(video, max_seconds=None, info=info)), info.fps)
@@ -139,9 +139,9 @@ def run_head(video: Path, head) -> tuple[np.ndarray, np.ndarray, float]:
 def run_blazepose(video: Path, points: dict | None) -> tuple[np.ndarray, np.ndarray, float]:
     """BlazePose over the clip; the first crop from ``points`` (clicked keypoints) or, with None,
     from the synthetic human head."""
-    from anyact_runtime.blazepose import BlazePoseHead, box_from_points
-    from anyact_runtime.heads import KeypointHead, detect_clip
-    from anyact_runtime.video import iter_frames, probe
+    from anyact_runtime.vfe.blazepose import BlazePoseHead, box_from_points
+    from anyact_runtime.vfe.heads import KeypointHead, detect_clip
+    from anyact_runtime.vfe.video import iter_frames, probe
     info = probe(video, max_seconds=None)
     head = BlazePoseHead(first_box=KeypointHead("human"))
     t0 = time.perf_counter()
@@ -164,7 +164,7 @@ def run_blazepose(video: Path, points: dict | None) -> tuple[np.ndarray, np.ndar
 
 
 def run_router(video: Path) -> tuple[np.ndarray | None, np.ndarray | None, str]:
-    from anyact_runtime import vfe
+    from anyact_runtime.vfe import router as vfe
     try:
         cue, info = vfe.extract_cue(video, max_seconds=None, **_router_kwargs())
     except vfe.RouterError as e:
@@ -179,13 +179,13 @@ def run_router(video: Path) -> tuple[np.ndarray | None, np.ndarray | None, str]:
 def _router_kwargs() -> dict:
     import inspect
 
-    from anyact_runtime import vfe
+    from anyact_runtime.vfe import router as vfe
     params = inspect.signature(vfe.extract_cue).parameters
     return {"allow_sparse": True} if "allow_sparse" in params else {}
 
 
 def evaluate(shared: Path, ref: dict, clips=None, log=print) -> dict:
-    from anyact_runtime.heads import KeypointHead
+    from anyact_runtime.vfe.heads import KeypointHead
     videos = shared / "data" / "videos"
     out = {}
     for clip, c in ref["clips"].items():

@@ -3,7 +3,7 @@
 For a 14 s synthetic cue (the procedural figure doing jumping jacks, projected; 280 frames at
 20 fps) and the real 14 s clip ``../shared/data/videos/cockatoo.mp4`` (tracked from
 ``examples/keypoints/cockatoo.json``), over seeds 0..N-1: the generated motion's length, and
-:func:`~anyact_runtime.windows.seam_jerk` (mean jerk within 8 frames of each seam / elsewhere).
+:func:`~anyact_runtime.generation.windows.seam_jerk` (mean jerk within 8 frames of each seam / elsewhere).
 
     python -m anyact_export.eval_windows [--seeds 5] [--out results/windows.md]
 """
@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from anyact_runtime.cue import Cue
-from anyact_runtime.generator import generate
-from anyact_runtime.projection import look_at_camera, project
-from anyact_runtime.skeleton import CUE_JOINT_INDICES
-from anyact_runtime.synthetic import procedural_figure
-from anyact_runtime.vfe import extract_cue
-from anyact_runtime.windows import OVERLAP_TOKENS, seam_jerk
+from anyact_runtime.cue.cue import Cue
+from anyact_runtime.generation.generator import generate
+from anyact_runtime.generation.windows import OVERLAP_TOKENS, seam_jerk
+from anyact_runtime.geometry.projection import look_at_camera, project
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
+from anyact_runtime.testing.synthetic import procedural_figure
+from anyact_runtime.vfe.router import extract_cue
 
 
 def synthetic_cue(seconds: float = 14.0, fps: float = 20.0) -> Cue:
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
          f"Command: `python -m anyact_export.eval_windows --seeds {args.seeds}`. Windows of 50 tokens (10 s) overlapping "
          f"by {OVERLAP_TOKENS} tokens or more, the overlap fixed to the previous window's tokens (masked-token "
          "inpainting), one decoder run over the whole sequence. Seam ratio = mean jerk within 8 frames (0.4 s) of "
-         "a seam / mean jerk elsewhere (`anyact_runtime.windows.seam_jerk`); target <= 1.5.\n",
+         "a seam / mean jerk elsewhere (`anyact_runtime.generation.windows.seam_jerk`); target <= 1.5.\n",
          "| input | seed | motion s | windows (tokens) | jerk at seam | jerk elsewhere | ratio | s |", "|---|---|---|---|---|---|---|---|"]
     for name, r in res.items():
         for row in r["rows"]:

@@ -1,11 +1,11 @@
 """AnyAct runtime: numpy + onnxruntime + opencv only (never torch)."""
 from .errors import AnyActError, BvhError
-from .motion import Motion
+from .motion.motion import Motion
 
 
 def generate(text=None, seconds=None, seed=0, **options) -> Motion:
-    """Text -> Motion on the canonical skeleton at 20 fps (see anyact_runtime.generator.generate)."""
-    from .generator import generate as _generate
+    """Text -> Motion on the canonical skeleton at 20 fps (see anyact_runtime.generation.generator.generate)."""
+    from .generation.generator import generate as _generate
     return _generate(text=text, seconds=seconds, seed=seed, **options)
 
 

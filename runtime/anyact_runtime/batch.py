@@ -189,7 +189,7 @@ def check_row(row, base: Path, max_seconds: float | None, min_seconds: float | N
 
 def warm() -> None:
     """Create the generator's ONNX sessions once per process (one short generation)."""
-    from .generator import generate
+    from .generation.generator import generate
     generate(text="a person walks forward", seconds=0.8, seed=0)
 
 
@@ -197,7 +197,7 @@ def run_row(spec: dict) -> dict:
     """Generate one row and write its BVH (temporary name, then rename). Returns
     ``{"row", "output", "frames", "run_s"}`` or ``{"row", "error"}``; never raises."""
     from .errors import AnyActError
-    from .generator import generate
+    from .generation.generator import generate
     t0 = time.perf_counter()
     out = Path(spec["output"])
     tmp = out.with_name(f".{out.name}.part-{os.getpid()}")

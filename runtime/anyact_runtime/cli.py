@@ -22,10 +22,10 @@ DEMO_TAKE = "dataset-1_walk_normal_001.bvh"
 
 
 def cmd_metrics(args) -> dict:
-    from .cue import Cue, normalized
-    from .features import FPS
-    from .metrics import compute_metrics
-    from .motion import Motion
+    from .cue.cue import Cue, normalized
+    from .geometry.metrics import compute_metrics
+    from .motion.features import FPS
+    from .motion.motion import Motion
 
     motion = Motion.load_bvh(args.motion).resample(FPS)
     cue_joints = cue_mask = None
@@ -46,10 +46,10 @@ def cmd_demo(args) -> dict:
     """The main job on the project's own default input (no ../shared needed): a procedurally
     animated kangaroo-like rig rendered by our code + its keypoint file -> tracked cue ->
     cue-guided generation -> BVH, a side-by-side preview and the metrics."""
-    from .cue import normalized
-    from .features import FPS
-    from .generator import generate
-    from .metrics import compute_metrics
+    from .cue.cue import normalized
+    from .generation.generator import generate
+    from .geometry.metrics import compute_metrics
+    from .motion.features import FPS
 
     ex = examples_dir()
     clip, kp = ex / DEMO_CLIP, ex / DEMO_KEYPOINTS
@@ -64,7 +64,7 @@ def cmd_demo(args) -> dict:
     motion.save_bvh(path)
     cue = info["cue"]
     cue.save(out / "demo_cue.npz")
-    from .preview import render
+    from .render.preview import render
     with progress.stage("preview", motion.num_frames) as tick:
         preview = render(motion, out / "demo_preview.mp4", video=clip, cue=cue, progress=tick)
     cj, cm = normalized(cue)
@@ -76,9 +76,9 @@ def cmd_demo(args) -> dict:
 
 def cmd_roundtrip(args) -> dict:
     """The BVH round trip on one take read from ../shared (features decode exactly)."""
-    from .bvh import parse_bvh
-    from .features import FPS, features_to_motion, motion_start, motion_to_features
-    from .motion import Motion
+    from .motion.bvh import parse_bvh
+    from .motion.features import FPS, features_to_motion, motion_start, motion_to_features
+    from .motion.motion import Motion
 
     archive = Path(args.shared) / DEMO_ARCHIVE
     if not archive.exists():
@@ -107,7 +107,7 @@ def _progress(args):
 
 
 def cmd_generate(args) -> dict:
-    from .generator import generate
+    from .generation.generator import generate
 
     text = None if args.unconditional else args.text
     if text is None and not args.unconditional:
@@ -143,7 +143,7 @@ def cmd_generate(args) -> dict:
         res["refine"] = info["refine"]
         res["jd_min"] = info["refine"]["jd_min_after"]
     if args.preview:
-        from .preview import render
+        from .render.preview import render
         cue = info.get("cue") if args.video else args.cue
         with _progress(args).stage("preview", motion.num_frames) as tick:
             res["preview"] = render(motion, args.preview, video=args.video, cue=cue, stride=args.stride, progress=tick)
@@ -152,14 +152,14 @@ def cmd_generate(args) -> dict:
 
 def cmd_cue(args) -> dict:
     """Video (+ user keypoints) -> cue .npz: tracked keypoints (path A) or a learned head (path B)."""
-    from .vfe import extract_cue
+    from .vfe.router import extract_cue
 
     cue, info = extract_cue(args.video, args.keypoints, path=args.extract, stride=args.stride, progress=_progress(args),
                             start=args.start, end=args.end, allow_sparse=args.allow_sparse)
     cue.save(args.output)
     res = {"output": str(args.output), "frames": cue.num_frames, "fps": cue.fps, "size": list(cue.size), **info}
     if args.overlay:
-        from .overlay import write_overlay
+        from .render.overlay import write_overlay
         res["overlay"] = str(write_overlay(args.video, cue, args.overlay, stride=args.stride))
     return res
 

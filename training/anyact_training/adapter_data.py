@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from anyact_runtime.features import FPS, HIPS, facing_angles, features_to_motion, motion_to_features
-from anyact_runtime.cue import normalize_local_3d
-from anyact_runtime.skeleton import CUE_JOINT_INDICES
+from anyact_runtime.cue.cue import normalize_local_3d
+from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to_motion, motion_to_features
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
 from . import augment
 from .recover import graph_weights

@@ -8,7 +8,7 @@ arms), the cue side makes the same motion look like a non-human character filmed
 (other proportions, crouched, arms on the ground, head far forward), and text dropout makes the
 text+cue row rely on the cue. numpy only.
 
-Motion level -- each returns a new :class:`~anyact_runtime.motion.Motion`; the caller
+Motion level -- each returns a new :class:`~anyact_runtime.motion.motion.Motion`; the caller
 re-encodes the tokens (and the conditions) from it:
 
 * :func:`time_warp` -- uniform speed factor; same fps, ``round(F / speed)`` frames.
@@ -24,7 +24,7 @@ tokens) is unchanged:
 * :func:`crouch_root`, :func:`arms_to_ground`, :func:`head_forward` -- pose distortions;
 * :func:`random_cue_augment` -- each of those with its probability;
 * :func:`augmented_views` -- per view :func:`random_cue_augment`, then
-  :func:`~anyact_runtime.projection.project_cue` + :func:`~anyact_runtime.cue.normalized`, exactly
+  :func:`~anyact_runtime.geometry.projection.project_cue` + :func:`~anyact_runtime.cue.cue.normalized`, exactly
   as ``condition_data.take_conditions`` builds ``local2d`` (a drop-in for that loop).
 
 Text: :func:`text_for_cue_row` -- the trainer uses it for the caption of the **text + cue** row
@@ -54,7 +54,7 @@ head_forward            0.15         strength U(0.3, 1): head moved forward by s
 text (text + cue row)   0.3 / 0.2    neutral "a person moves" / empty "" / caption (0.5)
 ======================  ===========  ======================================================
 
-Randomness follows the :mod:`anyact_runtime.projection` convention: everything takes a
+Randomness follows the :mod:`anyact_runtime.geometry.projection` convention: everything takes a
 ``numpy.random.Generator``, is deterministic given it, and the random* functions make the same
 draws in the same order whatever is applied (the only length-dependent draw, the smooth warp's
 noise, comes from a child generator seeded by one fixed draw), so switching one augmentation off
@@ -67,12 +67,12 @@ from typing import Sequence
 
 import numpy as np
 
-from anyact_runtime import skeleton as sk
-from anyact_runtime.cue import CUE_FPS, normalized
-from anyact_runtime.features import facing_angles
-from anyact_runtime.motion import Motion
-from anyact_runtime.projection import AugmentParams, CameraParams, _gaussian_smooth, project_cue
-from anyact_runtime.rotations import matrix_to_quat, quat_slerp, quat_to_matrix
+from anyact_runtime.cue.cue import CUE_FPS, normalized
+from anyact_runtime.geometry.projection import AugmentParams, CameraParams, _gaussian_smooth, project_cue
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.features import facing_angles
+from anyact_runtime.motion.motion import Motion
+from anyact_runtime.motion.rotations import matrix_to_quat, quat_slerp, quat_to_matrix
 
 __all__ = [
     "TIME_WARP_PROB", "TIME_WARP_SPEED", "SMOOTH_WARP_PROB", "SMOOTH_WARP_RATE", "SMOOTH_WARP_STRENGTH",

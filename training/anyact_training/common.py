@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from anyact_runtime.features import FEATURE_DIM
+from anyact_runtime.motion.features import FEATURE_DIM
 
 
 class FeatureSet:

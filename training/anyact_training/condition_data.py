@@ -6,7 +6,7 @@ frame by frame with the features:
   global  (F, 5):  root planar position x, z (m, from the take's start), root height (m), yaw sin, cos
   local2d (K, F, 30): K random virtual-camera projections with the training augmentation
                    (symmetric limb scaling, global rotation, jitter, dropout), normalised like
-                   every cue (`anyact_runtime.cue.normalized`): 10 x 2 + mask (10)
+                   every cue (`anyact_runtime.cue.cue.normalized`): 10 x 2 + mask (10)
 Derived from the shared data: git-ignored under data/, never committed.
 
     python -m anyact_training.condition_data --data data/processed --out data/condition [--views 4]
@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from anyact_runtime.cue import normalize_local_3d, normalized
-from anyact_runtime.features import FPS, HIPS, facing_angles, features_to_motion
-from anyact_runtime.projection import AugmentParams, CameraParams, project_cue
-from anyact_runtime.skeleton import CUE_JOINT_INDICES
+from anyact_runtime.cue.cue import normalize_local_3d, normalized
+from anyact_runtime.geometry.projection import AugmentParams, CameraParams, project_cue
+from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to_motion
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
 
 def take_conditions(features: np.ndarray, rng: np.random.Generator, views: int,

@@ -45,8 +45,8 @@ from typing import Any
 import numpy as np
 
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.features import FEATURE_DIM, FPS, motion_to_features
-from anyact_runtime.motion import Motion
+from anyact_runtime.motion.features import FEATURE_DIM, FPS, motion_to_features
+from anyact_runtime.motion.motion import Motion
 
 from .captions import CONTENT, STYLE, captions, cmu_captions
 

@@ -5,7 +5,7 @@ the project's own code (pyrender), and the keypoint file a user would click for 
 
 Writes ``examples/demo_kangaroo.mp4`` and ``examples/demo_kangaroo_keypoints.json``: keyframes
 every ``--every`` seconds whose points are the rig's true AP-10K keypoints mapped to the 10 cue
-joints (the same table as the animal head, `anyact_runtime.keypoint_sets`), visible ones only
+joints (the same table as the animal head, `anyact_runtime.cue.keypoint_sets`), visible ones only
 (the root, the hips' midpoint, whenever both hips are in the frame).
 Nothing here comes from ../shared, so the clip may be committed and `make demo` runs anywhere.
 """
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from anyact_runtime.keypoint_sets import AP10K, to_cue
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.cue.keypoint_sets import AP10K, to_cue
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 
 
 def make(out: Path, seconds: float = 5.0, fps: float = 20.0, every: float = 0.5, seed: int = 3) -> dict:

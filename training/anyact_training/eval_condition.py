@@ -25,13 +25,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from anyact_runtime.cue import normalized
-from anyact_runtime.features import FPS, features_to_motion
-from anyact_runtime.cue import normalize_local_3d
-from anyact_runtime.metrics import JD_VIEWS, compute_metrics, dominant_frequency
-from anyact_runtime.projection import AugmentParams, orthographic_view_project, project_cue
-from anyact_runtime.refine import refine_to_cue
-from anyact_runtime.skeleton import CUE_JOINT_INDICES
+from anyact_runtime.cue.cue import normalize_local_3d, normalized
+from anyact_runtime.generation.refine import refine_to_cue
+from anyact_runtime.geometry.metrics import JD_VIEWS, compute_metrics, dominant_frequency
+from anyact_runtime.geometry.projection import AugmentParams, orthographic_view_project, project_cue
+from anyact_runtime.motion.features import FPS, features_to_motion
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
 from .common import FeatureSet
 from .reference import reference_tokens
@@ -80,7 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--prompt", choices=["caption", "neutral"], default="caption",
                     help="neutral: every method gets 'a person moves'; (a) with the true caption is added as the reference")
     ap.add_argument("--refine", type=float, default=0.0,
-                    help="also report each cue method with the cue-fit refinement (anyact_runtime.refine) at this "
+                    help="also report each cue method with the cue-fit refinement (anyact_runtime.generation.refine) at this "
                          "strength, as its own row '(k)+refine' (0: off)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)

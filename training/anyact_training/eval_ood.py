@@ -54,12 +54,12 @@ from typing import Callable
 import numpy as np
 
 from anyact_runtime import sessions
-from anyact_runtime.cue import Cue, normalized
+from anyact_runtime.cue.cue import Cue, normalized
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.features import FPS, features_to_motion
-from anyact_runtime.metrics import JD_VIEWS, compute_metrics, dominant_frequency
-from anyact_runtime.projection import AugmentParams, CameraParams, orthographic_view_project, project_cue
-from anyact_runtime.skeleton import CUE_JOINT_INDICES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
+from anyact_runtime.geometry.metrics import JD_VIEWS, compute_metrics, dominant_frequency
+from anyact_runtime.geometry.projection import AugmentParams, CameraParams, orthographic_view_project, project_cue
+from anyact_runtime.motion.features import FPS, features_to_motion
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 
 NEUTRAL_PROMPT = "a person moves"
 MAX_SECONDS = 10.0
@@ -484,7 +484,7 @@ def runtime_supports_candidates() -> bool:
     keyword options (``inspect.signature``: ``**sample_options``) to ``SampleOptions``, which
     ``BaseGenerator.generate`` (what this benchmark calls) takes, so the option exists iff it is
     an explicit parameter of both or a ``SampleOptions`` field."""
-    from anyact_runtime import generator
+    from anyact_runtime.generation import generator
     params = inspect.signature(generator.generate).parameters
     forwards = "candidates" in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     return forwards and "candidates" in {f.name for f in dataclasses.fields(generator.SampleOptions)}
@@ -513,14 +513,14 @@ class Generator:
 
     def __init__(self, options: dict, refine: float = 0.0):
         self.options = options
-        self.refine = refine  # cue-fit refinement strength (anyact_runtime.refine; 0: off)
+        self.refine = refine  # cue-fit refinement strength (anyact_runtime.generation.refine; 0: off)
         self._gens: dict = {}
         self._text_cache: dict = {}
         self.timing = {"cue_calls": 0, "cue_s": 0.0, "cue_frames": 0, "text_calls": 0, "text_s": 0.0}
         self.current: Path | None = None
 
     def _generator(self, path: Path | None):
-        from anyact_runtime.generator import BaseGenerator
+        from anyact_runtime.generation.generator import BaseGenerator
         key = None if path is None else str(Path(path).resolve())
         if key not in self._gens:
             if path is None:
@@ -543,7 +543,7 @@ class Generator:
             self.current = old
 
     def text(self, prompt: str, frames: int, seed: int) -> np.ndarray:
-        from anyact_runtime.generator import SampleOptions
+        from anyact_runtime.generation.generator import SampleOptions
         key = (prompt, frames, seed)
         if key not in self._text_cache:
             t0 = time.perf_counter()
@@ -554,11 +554,11 @@ class Generator:
         return self._text_cache[key]
 
     def cue(self, prompt: str, cue: Cue, seed: int) -> np.ndarray:
-        from anyact_runtime.generator import SampleOptions
+        from anyact_runtime.generation.generator import SampleOptions
         t0 = time.perf_counter()
         m = self._generator(self.current).generate(prompt, None, seed, SampleOptions(**self.options), cue=cue)
         if self.refine:
-            from anyact_runtime.refine import refine_to_cue
+            from anyact_runtime.generation.refine import refine_to_cue
             cj, cm = normalized(cue)
             m = refine_to_cue(m, cj[:m.num_frames], cm[:m.num_frames], self.refine)[0]
         self.timing["cue_s"] += time.perf_counter() - t0

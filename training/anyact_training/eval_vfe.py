@@ -8,7 +8,7 @@
    keypoints and false-positive rate on hidden ones at the runtime threshold.
 2. Real clips in ../shared/data/videos/ with the by-eye keyframes of examples/keypoints/ as the
    reference: on every annotated frame, each head's 10 cue joints (mapped by
-   anyact_runtime.keypoint_sets) against the annotated ones: PCK@0.1 of the cue joints (0.1 x
+   anyact_runtime.cue.keypoint_sets) against the annotated ones: PCK@0.1 of the cue joints (0.1 x
    the longer side of the annotated joints' box) and how many annotated joints the head reports
    valid. Also the router's choice and scores per clip, and the tracking path's valid share.
 """
@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from anyact_runtime.heads import THRESHOLD, KeypointHead
-from anyact_runtime.keypoint_sets import to_cue
-from anyact_runtime.keypoints import load_keypoints
-from anyact_runtime.skeleton import CUE_JOINT_NAMES
-from anyact_runtime.video import iter_frames, probe
-from anyact_runtime.vfe import RouterError, extract_cue, route
+from anyact_runtime.cue.keypoint_sets import to_cue
+from anyact_runtime.cue.keypoints import load_keypoints
+from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
+from anyact_runtime.vfe.heads import THRESHOLD, KeypointHead
+from anyact_runtime.vfe.router import RouterError, extract_cue, route
+from anyact_runtime.vfe.video import iter_frames, probe
 
 from .train_keypoints import load_split, pck
 
@@ -33,7 +33,7 @@ CLIPS = ("dlclive_dog_clip.avi", "sam2_dog_walkway.mp4", "cockatoo.mp4", "davis_
 
 
 def synthetic(head: KeypointHead, data: Path) -> dict:
-    from anyact_runtime.heads import decode_heatmaps
+    from anyact_runtime.vfe.heads import decode_heatmaps
     val = load_split(data, head.kind, "val")
     pts, conf = [], []
     for i in range(0, len(val["images"]), 32):

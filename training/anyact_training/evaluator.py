@@ -19,7 +19,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from anyact_runtime.features import FPS, motion_to_features
+from anyact_runtime.motion.features import FPS, motion_to_features
 
 from .common import FeatureSet, train_loop
 
@@ -130,7 +130,7 @@ def load_evaluator(path: Path) -> tuple[MotionClassifier, dict]:
 
 
 def eval_base(args) -> int:
-    from anyact_runtime.generator import BaseGenerator
+    from anyact_runtime.generation.generator import BaseGenerator
 
     torch.set_num_threads(args.threads)
     model, cfg = load_evaluator(args.evaluator / "best.pt")
@@ -138,7 +138,7 @@ def eval_base(args) -> int:
     vc, vs = labels(va)
     ci, si = {c: i for i, c in enumerate(cfg["contents"])}, {s: i for i, s in enumerate(cfg["styles"])}
     yc, ys = np.array([ci[c] for c in vc]), np.array([si[s] for s in vs])
-    from anyact_runtime.generator import SampleOptions
+    from anyact_runtime.generation.generator import SampleOptions
     gen = BaseGenerator(args.models / "base" if args.models else None)
     opts = SampleOptions(residual_layers=args.residual_layers, temperature=args.temperature)
     real = [va.take(i) for i in range(len(va))]
@@ -173,7 +173,7 @@ def residual_check(args) -> int:
     the tokenizer, keep the true base layer, then decode with (i) the base layer only, (ii) the
     residual transformer's greedy layers, (iii) its sampled layers (top 10%, temperature 1),
     (iv) all true layers. Prints root-aligned MPJPE (mm) of the FK joints for each."""
-    from anyact_runtime.features import features_to_motion
+    from anyact_runtime.motion.features import features_to_motion
 
     from .generator import ResidualTransformer, load_transformer
     from .tokens import load_tokenizer

@@ -8,7 +8,7 @@ Conventions (the same as the rest of the project): ``rotations[f, j]`` maps vect
 ``j``'s frame into its parent's frame; a joint's world position is its parent's world position
 plus the parent's world rotation applied to the joint's local offset; metres, y up.
 
-* BVH: parsed by :mod:`anyact_runtime.bvh` (any channel count and Euler order per joint, End
+* BVH: parsed by :mod:`anyact_runtime.motion.bvh` (any channel count and Euler order per joint, End
   Sites, position channels on non-root joints, which replace that joint's OFFSET for the frame).
   The file's unit is not stored in the file: ``units_to_m`` says it (0.01: centimetres, as in
   every BVH here). A z-up file can be turned y-up with ``up="z"``.
@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from anyact_runtime.bvh import read_bvh
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.rotations import axis_rotation, euler_to_matrix
+from anyact_runtime.motion.bvh import read_bvh
+from anyact_runtime.motion.rotations import axis_rotation, euler_to_matrix
 
 
 class MocapError(AnyActError):

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.features import FPS
-from anyact_runtime.motion import Motion
+from anyact_runtime.motion.features import FPS
+from anyact_runtime.motion.motion import Motion
 
 from .data import unpack_archive
 from .mocap_readers import HDM05_FPS, longest_clean_run, read_asf, read_asf_amc

@@ -1,6 +1,6 @@
 """The torch eager reference of the runtime's sampling loop (for parity tests and `make bench`).
 
-Mirrors anyact_runtime.sampling step for step with torch ops; Gumbel noise comes from the same
+Mirrors anyact_runtime.generation.sampling step for step with torch ops; Gumbel noise comes from the same
 `uniform(shape)` callback in the same order, so the same draws must give identical tokens.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import torch
 
-from anyact_runtime.sampling import num_masked_schedule
+from anyact_runtime.generation.sampling import num_masked_schedule
 
 from .generator import MaskTransformer, ResidualTransformer
 

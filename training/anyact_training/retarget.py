@@ -47,10 +47,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anyact_runtime import skeleton as sk
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.motion import Motion, local_rotations
-from anyact_runtime.rotations import quat_to_matrix, rotation_between
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.motion import Motion, local_rotations
+from anyact_runtime.motion.rotations import quat_to_matrix, rotation_between
 
 from .mocap_readers import SourceTake
 

@@ -1,14 +1,14 @@
 """Synthetic training images for the learned keypoint heads (path B of the video feature extractor).
 
 No pretrained pose weights exist in this project, so the two small heatmap heads (HUMAN: COCO-17,
-ANIMAL: AP-10K 17, see :mod:`anyact_runtime.keypoint_sets`) are trained from scratch on images
+ANIMAL: AP-10K 17, see :mod:`anyact_runtime.cue.keypoint_sets`) are trained from scratch on images
 rendered here with **pyrender** (offscreen; headless machines use OSMesa, set
 ``PYOPENGL_PLATFORM=egl`` for a GPU). Every sample is a figure built from capsules and ellipsoids,
 filmed by a random camera under random lights, composited over a random background and degraded.
 
 Figures
 -------
-*Human* (:func:`human_figure`): a mocap pose (22 joints of :mod:`anyact_runtime.skeleton`, metres,
+*Human* (:func:`human_figure`): a mocap pose (22 joints of :mod:`anyact_runtime.motion.skeleton`, metres,
 y up) dressed with tapered capsules (``trimesh.creation.capsule`` templates oriented along every
 bone: thigh 8 -> 6 cm radius, shin 5.5 -> 4.3, upper arm 5.2 -> 4.5, forearm 4.2 -> 3.4, hands,
 feet with a heel, clavicles, neck), a torso of three ellipsoids (chest between the shoulders,
@@ -80,7 +80,7 @@ All parts of a figure are merged into one pyrender primitive per material slot (
 hard / occluder), which keeps a render at ~7 ms; a 128 x 128 sample costs ~20-26 ms on one CPU
 core in all (geometry, render, background, degradations), i.e. the default build of 2 x (6000 +
 600) images takes ~5-6 minutes. Under OSMesa pyrender's shader-program cache never hits (see
-:func:`anyact_runtime.preview.memoize_programs`, fixed on our renderer instance) and RGBA read-back is unavailable,
+:func:`anyact_runtime.render.preview.memoize_programs`, fixed on our renderer instance) and RGBA read-back is unavailable,
 so the figure mask is always taken from the depth buffer.
 
 API
@@ -106,9 +106,9 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from anyact_runtime.keypoint_sets import AP10K, COCO17
-from anyact_runtime.preview import memoize_programs
-from anyact_runtime.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
+from anyact_runtime.cue.keypoint_sets import AP10K, COCO17
+from anyact_runtime.motion.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
+from anyact_runtime.render.preview import memoize_programs
 
 __all__ = ["SynthRenderer", "Sample", "Camera", "Part", "Figure", "SPECIES", "build_dataset",
            "render_animal_clip", "write_preview", "human_figure", "animal_figure", "look_at_camera",
@@ -1531,7 +1531,8 @@ class PoseSource:
     frame, de-normalised features -> :func:`features_to_motion` -> joints; mirrored half the time."""
 
     def __init__(self, processed: Path, split: str):
-        from anyact_runtime.features import features_to_motion
+        from anyact_runtime.motion.features import features_to_motion
+
         from .common import FeatureSet
         self._fs = FeatureSet(Path(processed), split)
         self._to_motion = features_to_motion
@@ -1551,7 +1552,7 @@ class PoseSource:
 
 
 def _procedural_poses(n: int, seed: int) -> np.ndarray:
-    from anyact_runtime.synthetic import procedural_figure
+    from anyact_runtime.testing.synthetic import procedural_figure
     return procedural_figure(max(n, 2), 30.0, rate_hz=0.45, seed=seed)
 
 
@@ -1634,7 +1635,7 @@ def render_animal_clip(path: Path, species: str = "kangaroo", seconds: float = 4
     not slide); the camera translates along with it by the fraction ``pan`` (0: fixed camera) and
     the backdrop, a picture 2.5x farther away than the animal, scrolls accordingly. One individual
     (proportions, colours, pattern) for the whole clip; fixed lights; mild sensor noise."""
-    from anyact_runtime.synthetic import open_writer
+    from anyact_runtime.render.writers import open_writer
     rng = np.random.default_rng(seed)
     w, h = int(size[0]), int(size[1])
     pan = float(np.clip(pan, 0.0, 1.0))

@@ -52,10 +52,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from anyact_runtime import skeleton as sk
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.motion import Motion, forward_kinematics, local_rotations
-from anyact_runtime.rotations import axis_rotation, rotation_between, yaw_matrix
+from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.motion import Motion, forward_kinematics, local_rotations
+from anyact_runtime.motion.rotations import axis_rotation, rotation_between, yaw_matrix
 
 __all__ = ["FAMILIES", "FPS", "GRAVITY", "PARAMETER_RANGES", "TEMPO_HZ", "SynthTake", "make_take",
            "synthetic_takes"]

@@ -2,7 +2,7 @@
 
 1-D conv encoder with 4x temporal downsampling -> 6 residual codebooks of 512 codes (EMA
 updates, dead-code reset, quantiser dropout 0.2) -> mirrored conv decoder. Features are the
-normalised (F, 257) vectors of :mod:`anyact_runtime.features`.
+normalised (F, 257) vectors of :mod:`anyact_runtime.motion.features`.
 """
 from __future__ import annotations
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from anyact_runtime.features import FPS, features_to_motion, motion_to_features
+from anyact_runtime.motion.features import FPS, features_to_motion, motion_to_features
 
 from .recover import graph_weights
 from .tokens import load_tokenizer

@@ -26,8 +26,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
 from .adapters import Adapter, adapted_logits, alignment_loss, freeze, orthogonality_loss
+from .augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
 from .common import train_loop
 from .generator import MaskTransformer, load_transformer
 from .train_generator import TokenSet, corrupt

@@ -23,8 +23,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from anyact_runtime.heads import decode_heatmaps
-from anyact_runtime.keypoint_sets import FLIP_PAIRS, KEYPOINT_SETS
+from anyact_runtime.cue.keypoint_sets import FLIP_PAIRS, KEYPOINT_SETS
+from anyact_runtime.vfe.heads import decode_heatmaps
 
 from .common import train_loop
 from .keypoint_head import HeadConfig, KeypointNet, gaussian_targets, heatmap_loss

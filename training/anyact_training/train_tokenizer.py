@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from anyact_runtime.features import SL_CONTACT, features_to_motion
+from anyact_runtime.motion.features import SL_CONTACT, features_to_motion
 
 from .common import FeatureSet, train_loop
 from .tokenizer import RVQVAE, TokenizerConfig
@@ -72,7 +72,7 @@ class _Concat:
 
 def with_synthetic(train: FeatureSet, per_family: int, seed: int):
     """Train windows plus the procedural families (seed `seed`), and a held-out set of them (another seed)."""
-    from anyact_runtime.features import motion_to_features
+    from anyact_runtime.motion.features import motion_to_features
 
     from .synth_motion import synthetic_takes
 

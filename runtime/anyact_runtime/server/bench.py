@@ -104,7 +104,7 @@ def bench_server(n_jobs: int = 10, workers: int | None = None, seconds: float = 
                 proc.wait(5)
             log.close()
 
-        from ..generator import generate
+        from ..generation.generator import generate
         generate(text="a person walks forward", seconds=0.8, seed=0)  # warm, as the workers are
         t0 = time.perf_counter()
         for i, job in enumerate(jobs):
@@ -302,8 +302,8 @@ def _mixed_rows(tmp: Path, n: int) -> list[dict]:
     text jobs of 2-4 s."""
     import numpy as np
 
-    from ..projection import project_cue
-    from ..synthetic import procedural_figure
+    from ..geometry.projection import project_cue
+    from ..testing.synthetic import procedural_figure
     rows = []
     for i in range(n):
         if i % 3 == 2:
@@ -346,7 +346,7 @@ def bench_batch(n_jobs: int = 20, workers: int | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="anyact-bench-batch-") as tmp:
         tmp = Path(tmp)
         rows = _mixed_rows(tmp, n_jobs)
-        from ..generator import generate
+        from ..generation.generator import generate
         B.warm()
         (tmp / "loop").mkdir()
         t0 = time.perf_counter()

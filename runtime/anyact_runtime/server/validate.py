@@ -301,7 +301,7 @@ def public(msg: str, path: Path, label: str) -> str:
 
 def check_video(path: Path, label: str, max_seconds: float, model_seconds: float | None):
     """probe() the upload; returns its VideoInfo."""
-    from ..video import VideoError, probe
+    from ..vfe.video import VideoError, probe
     try:
         info = probe(path, max_seconds=max_seconds)
     except VideoError as e:
@@ -315,7 +315,7 @@ def check_video(path: Path, label: str, max_seconds: float, model_seconds: float
 
 
 def check_cue(path: Path, label: str, model_seconds: float | None):
-    from ..cue import Cue, CueError
+    from ..cue.cue import Cue, CueError
     try:
         with zipfile.ZipFile(path) as z:
             members = z.infolist()
@@ -339,7 +339,7 @@ def check_cue(path: Path, label: str, model_seconds: float | None):
 
 
 def check_keypoints(obj: Any, video_info) -> None:
-    from ..keypoints import KeypointError, load_keypoints
+    from ..cue.keypoints import KeypointError, load_keypoints
     if not isinstance(obj, dict):
         raise HttpError(400, f"keypoints must be a JSON object ({{\"frame\": 0, \"points\": {{...}}}} or "
                              f"{{\"keyframes\": [...]}}), got {type(obj).__name__}", "keypoints")
@@ -352,7 +352,7 @@ def check_keypoints(obj: Any, video_info) -> None:
 def model_max_seconds() -> float | None:
     """The base generator's longest motion (from its model card), None if unknown."""
     try:
-        from ..features import FPS
+        from ..motion.features import FPS
         from ..resources import models_dir
         card = json.loads((models_dir() / "base" / "base.json").read_text())
         cfg = card["config"]
@@ -364,7 +364,7 @@ def model_max_seconds() -> float | None:
 def model_min_seconds() -> float | None:
     """The base generator's shortest motion (one token), None if unknown."""
     try:
-        from ..features import FPS
+        from ..motion.features import FPS
         from ..resources import models_dir
         card = json.loads((models_dir() / "base" / "base.json").read_text())
         return int(card["config"]["downsample"]) / float(FPS)

@@ -74,7 +74,7 @@ def _fsync_file(path: Path) -> None:
 
 def _fresh_generator():
     """The process-wide generator, re-created once if the cue adapter appeared after start."""
-    from .. import generator as gen
+    from ..generation import generator as gen
     g = gen.default_generator()
     if g.cue is None and (g.cue_dir / "mask_transformer_cue.onnx").is_file():
         gen._default = None
@@ -84,14 +84,14 @@ def _fresh_generator():
 
 def warm() -> dict:
     """Create every ONNX session this worker will use and run one short generation."""
-    from ..generator import generate
+    from ..generation.generator import generate
     t = time.perf_counter()
     notes = {}
     g = _fresh_generator()
     generate(text="a person walks forward", seconds=0.8, seed=0)
     notes["cue_adapter"] = g.cue is not None
     try:
-        from ..heads import HEAD_KINDS, KeypointHead
+        from ..vfe.heads import HEAD_KINDS, KeypointHead
         for k in HEAD_KINDS:
             KeypointHead(k)
         notes["heads"] = True
@@ -173,9 +173,9 @@ def _public_message(exc: BaseException, job_dir: Path) -> str:
 
 def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
     """Run one claimed job; returns its final state as this worker saw it."""
-    from ..cue import Cue
+    from ..cue.cue import Cue
     from ..errors import AnyActError
-    from ..generator import generate
+    from ..generation.generator import generate
 
     job_id, attempt = job["id"], int(job["attempts"])
     spec = json.loads(job["spec"]) if isinstance(job["spec"], str) else job["spec"]
@@ -212,7 +212,7 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
         files: dict[str, Path] = {}
         result: dict = {}
         if video is not None:
-            from ..vfe import extract_cue
+            from ..vfe.router import extract_cue
             t0 = enter("extracting", 0.05)
             cue, info = extract_cue(video, keypoints, stride=int(opts.get("stride", 1)),
                                     max_seconds=cfg.max_seconds, progress=_JobProgress(hb, 0.05, 0.6),
@@ -246,7 +246,7 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
         if opts.get("preview"):
             t0 = enter("preview", 0.93)
             try:
-                from .. import preview  # optional module: imported lazily
+                from ..render import preview  # optional module: imported lazily
             except ImportError:
                 warnings.append("preview unavailable: this runtime has no preview renderer "
                                 "(anyact_runtime.preview); the BVH is complete")

@@ -2,7 +2,7 @@
 2D cue augmentation, and the fixed orthographic views of the JD-Min metric.
 
 Training turns 3D motions into cues with :func:`project_cue`, which returns the very
-:class:`~anyact_runtime.cue.Cue` a video would give, so training and runtime share one path.
+:class:`~anyact_runtime.cue.cue.Cue` a video would give, so training and runtime share one path.
 
 Conventions
 -----------
@@ -28,8 +28,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .cue import CUE_FPS, Cue, CueError
-from .skeleton import CUE_JOINT_INDICES, CUE_PARTS, JOINT_INDEX, NUM_JOINTS
+from ..cue.cue import CUE_FPS, Cue, CueError
+from ..motion.skeleton import CUE_JOINT_INDICES, CUE_PARTS, JOINT_INDEX, NUM_JOINTS
 
 __all__ = [
     "MIN_DEPTH", "DEFAULT_SIZE", "Camera", "project", "in_image", "look_at_camera",
@@ -379,7 +379,7 @@ class AugmentParams:
     3. **Jitter**: i.i.d. Gaussian noise on every joint coordinate of every frame (root
        included) with std ``jitter_sigma=0.02`` **times the body's 2D scale**, where the body
        scale is the mean 2D distance of the visible non-root joints to the root over the
-       sequence (the scale :func:`~anyact_runtime.cue.normalize_cue_array` divides by, so the
+       sequence (the scale :func:`~anyact_runtime.cue.cue.normalize_cue_array` divides by, so the
        noise std is ``jitter_sigma`` in normalised units, independent of distance and focal).
     4. **Dropout** (masking): each non-root joint of each frame independently with
        ``joint_dropout=0.05``; each part of ``CUE_PARTS`` in blocks of
@@ -548,7 +548,7 @@ def orthographic_view_project(points: np.ndarray, yaw: float, pitch: float) -> n
     the world origin maps to 0).
 
     JD-Min uses an orthographic camera on purpose: the cue is root-anchored and
-    scale-normalised (:func:`~anyact_runtime.cue.normalize_cue_array`), which removes the
+    scale-normalised (:func:`~anyact_runtime.cue.cue.normalize_cue_array`), which removes the
     camera distance and focal length entirely, so only the viewing direction matters (up to
     perspective effects, which the orthographic model leaves out)."""
     pts = np.asarray(points, dtype=np.float64)

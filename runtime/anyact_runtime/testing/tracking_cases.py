@@ -1,7 +1,7 @@
-"""Hard synthetic tracking cases with known tracks, built on :mod:`anyact_runtime.synthetic`.
+"""Hard synthetic tracking cases with known tracks, built on :mod:`anyact_runtime.testing.synthetic`.
 
-Each case renders the procedural figure (:func:`~anyact_runtime.synthetic.procedural_figure`)
-and returns the :class:`~anyact_runtime.synthetic.SyntheticClip` (ground truth: projected cue
+Each case renders the procedural figure (:func:`~anyact_runtime.testing.synthetic.procedural_figure`)
+and returns the :class:`~anyact_runtime.testing.synthetic.SyntheticClip` (ground truth: projected cue
 joints, ``visible``, ``in_frame``):
 
 * ``fast``: jumping jacks at 1.6 Hz, arms up to 170 degrees: wrists move ~20-30 px a frame;
@@ -21,7 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .synthetic import SyntheticClip, fit_camera, open_writer, procedural_figure, render_clip
+from ..render.writers import open_writer
+from .synthetic import SyntheticClip, fit_camera, procedural_figure, render_clip
 
 CASES = ("fast", "dark", "blur", "crossing")
 FPS = 30.0

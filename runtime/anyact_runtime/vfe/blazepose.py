@@ -16,12 +16,12 @@ Crop (:meth:`BlazePoseHead.detect`): a square, rotated so that the body stands u
 (MediaPipe's tracking rule: centre at auxiliary point 33, side ``2 * |p34 - p33| * 1.25``,
 rotation that puts p34 straight above p33), taken from the previous frame's landmarks. The
 first crop comes from the caller's ``box`` (e.g. :func:`box_from_points` of clicked keypoints),
-else from the synthetic human head (:class:`~anyact_runtime.heads.KeypointHead`) when it is
+else from the synthetic human head (:class:`~anyact_runtime.vfe.heads.KeypointHead`) when it is
 given as ``first_box``, else the whole frame. A presence score under ``PRESENCE_MIN`` drops
 the track: the next frame starts again from the first-box rule.
 
 Output: the 33 landmarks mapped to COCO-17 order (:data:`TO_COCO17`), so that
-:func:`~anyact_runtime.keypoint_sets.to_cue` (``kind="human"``) makes the 10 cue joints; each
+:func:`~anyact_runtime.cue.keypoint_sets.to_cue` (``kind="human"``) makes the 10 cue joints; each
 keypoint's confidence is ``sigmoid(visibility) * presence score``.
 """
 from __future__ import annotations
@@ -33,9 +33,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..resources import models_dir
+from ..sessions import session
 from .heads import HeadError
-from .resources import models_dir
-from .sessions import session
 
 INPUT = 256
 ROI_SCALE = 1.25
@@ -97,7 +97,7 @@ def _crop_matrices(box):
 
 
 class BlazePoseHead:
-    """BlazePose landmarks behind the :class:`~anyact_runtime.heads.KeypointHead` interface
+    """BlazePose landmarks behind the :class:`~anyact_runtime.vfe.heads.KeypointHead` interface
     (``kind = "human"``, COCO-17 output), so the router and ``detect_clip`` use it as the human head.
 
     ``first_box``: an object with ``detect(frame, threshold)`` (the synthetic human head) that
@@ -138,8 +138,8 @@ class BlazePoseHead:
             p, c, _ = self.first_box.detect(frame_bgr, threshold)
             ok = c >= threshold
             if ok.sum() >= 3:
-                from .keypoint_sets import to_cue
-                from .skeleton import CUE_JOINT_NAMES
+                from ..cue.keypoint_sets import to_cue
+                from ..motion.skeleton import CUE_JOINT_NAMES
                 jp, jc = to_cue(p[None], c[None], "human", threshold)
                 pts = {n: jp[0, j] for j, n in enumerate(CUE_JOINT_NAMES) if jc[0, j] >= threshold}
                 box = box_from_points(pts)

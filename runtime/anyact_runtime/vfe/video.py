@@ -36,7 +36,7 @@ from typing import Iterable, Iterator
 import cv2
 import numpy as np
 
-from .errors import AnyActError
+from ..errors import AnyActError
 
 __all__ = [
     "MAX_SIDE", "MAX_PIXELS", "MAX_SECONDS", "MIN_FPS", "MAX_FPS", "COUNT_SLACK",

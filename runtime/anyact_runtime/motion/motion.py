@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BvhError
 from . import skeleton as sk
 from .bvh import BvhData, read_bvh, write_bvh
-from .errors import BvhError
 from .rotations import matrix_to_euler_zxy, matrix_to_quat, quat_slerp, quat_to_matrix
 
 CM = 100.0  # BVH files are in centimetres
@@ -163,6 +163,6 @@ class Motion:
         return Motion(self.rotations[start:stop], self.root_positions[start:stop], self.fps, self.skeleton_offsets)
 
     def render(self, path, **kwargs):
-        """Write a preview video/GIF of this motion; see :func:`anyact_runtime.preview.render`."""
-        from .preview import render
+        """Write a preview video/GIF of this motion; see :func:`anyact_runtime.render.preview.render`."""
+        from ..render.preview import render
         return render(self, path, **kwargs)

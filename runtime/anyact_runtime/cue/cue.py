@@ -1,7 +1,7 @@
 """The sparse local 2D cue: file format, validation, resampling and the one normalisation.
 
 A *cue* is the only thing AnyAct needs from a video: per frame, the 2D image positions of 10
-joints (:data:`~anyact_runtime.skeleton.CUE_JOINT_NAMES`: root, head, elbows, wrists, knees,
+joints (:data:`~anyact_runtime.motion.skeleton.CUE_JOINT_NAMES`: root, head, elbows, wrists, knees,
 ankles) plus a visibility mask.
 
 Conventions
@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import AnyActError
-from .skeleton import CUE_JOINT_NAMES
+from ..errors import AnyActError
+from ..motion.skeleton import CUE_JOINT_NAMES
 
 __all__ = [
     "NUM_CUE_JOINTS", "CUE_FPS", "CUE_KEYS", "CueError", "Cue",
@@ -116,7 +116,7 @@ def _check_size(size: object) -> tuple[int, int]:
 
 @dataclass(eq=False)
 class Cue:
-    """A sparse 2D cue as produced from a video (or by :func:`~anyact_runtime.projection.project_cue`).
+    """A sparse 2D cue as produced from a video (or by :func:`~anyact_runtime.geometry.projection.project_cue`).
 
     Attributes
     ----------

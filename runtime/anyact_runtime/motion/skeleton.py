@@ -3,7 +3,7 @@
 It is the Bandai-Namco Research Motion Dataset hierarchy with its joint names. All takes of
 that dataset share one skeleton (their per-joint position channels are constant and equal the
 values below to 1e-6 cm); the offsets here are the per-joint medians over the data, in
-**metres** (the BVH files store centimetres; :mod:`anyact_runtime.bvh` converts).
+**metres** (the BVH files store centimetres; :mod:`anyact_runtime.motion.bvh` converts).
 
 Conventions, stated once for the whole project:
 

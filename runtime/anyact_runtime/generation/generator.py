@@ -23,7 +23,7 @@ slower (split / batched 1.41 at K = 1, 1.27 at K = 4), so the default is the one
 
 Best-of-K (``SampleOptions.candidates``, cue only): K candidates are decoded side by side in
 the same runs (3K cue rows per masked step, 2K residual rows per layer, K decoder rows), and the
-one with the lowest JD-Min against the cue (:func:`~anyact_runtime.metrics.jd_min`, 100 views,
+one with the lowest JD-Min against the cue (:func:`~anyact_runtime.geometry.metrics.jd_min`, 100 views,
 on the cue's valid joints) is returned. Candidate 0 draws from ``default_rng(seed)`` exactly
 like K = 1 does (so K = 1 is the plain draw and every K >= 2 contains it), candidate k >= 1 from
 ``default_rng([seed, k])``.
@@ -36,12 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import AnyActError
-from .features import FPS, features_to_motion
-from .motion import Motion
+from ..errors import AnyActError
+from ..motion.features import FPS, features_to_motion
+from ..motion.motion import Motion
+from ..resources import models_dir
+from ..sessions import session
 from .sampling import guide, masked_decode, masked_decode_batch, residual_decode_batch, softmax
-from .sessions import session
-from .resources import models_dir
 from .text import TextEncoder
 
 MAX_SECONDS_DEFAULT = 10.0
@@ -323,7 +323,7 @@ class BaseGenerator:
 
     def cue_features(self, cue) -> np.ndarray:
         """A Cue -> the model's (4N, 30) input: normalised at 20 fps, cropped to whole tokens."""
-        from .cue import normalized
+        from ..cue.cue import normalized
         joints, mask = normalized(cue)
         m = len(joints)
         if m / FPS > self.max_total_seconds + 1e-9:
@@ -382,8 +382,8 @@ class BaseGenerator:
         index). ``info["candidates"]`` (when `info` is a dict): ``count``, ``chosen`` (index),
         ``jd_min`` (each candidate's, in order) and ``seeds`` (what each candidate's
         ``default_rng`` was seeded with)."""
-        from .cue import normalized
-        from .metrics import jd_min
+        from ..cue.cue import normalized
+        from ..geometry.metrics import jd_min
 
         k = int(opts.candidates)
         rngs = candidate_rngs(seed, k)
@@ -423,7 +423,7 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
              refine: float | None = None, **sample_options) -> Motion:
     """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
-    the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.Cue` or a path to a cue
+    the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.cue.Cue` or a path to a cue
     ``.npz`` — its length sets the motion's. Same seed -> same motion (byte-identical BVH).
 
     ``candidates`` (an option, default 1; needs a cue when > 1): best-of-K — K candidates are
@@ -431,33 +431,33 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     ``info["candidates"]`` then holds each candidate's JD-Min and the chosen index (edits are
     applied after the choice). Candidate 0 is the K = 1 draw of the same seed.
 
-    ``video`` (a clip path) runs the video feature extractor first (:func:`~anyact_runtime.vfe.
+    ``video`` (a clip path) runs the video feature extractor first (:func:`~anyact_runtime.vfe.router.
     extract_cue`: ``keypoints`` — a keypoint JSON path or dict — are tracked, otherwise the
     router picks a learned head; ``extract`` forces a path; ``stride`` skips frames), then
     generates from that cue. Pass a dict as ``info`` to receive what the extractor did (and the
     cue, under ``"cue"``); ``progress``: a :class:`~anyact_runtime.progress.Progress`.
     ``start`` / ``end`` (seconds, with ``video``) pick a stretch of the clip. If less than 60 % of
-    the extracted cue is valid, :class:`~anyact_runtime.vfe.SparseCueError` names the frames where
+    the extracted cue is valid, :class:`~anyact_runtime.vfe.router.SparseCueError` names the frames where
     a keyframe would help; ``allow_sparse=True`` goes on anyway. A cue (or video stretch) longer
     than 10 s, up to 60 s, is generated in overlapping windows (:mod:`.windows`;
     ``info["windows"]`` holds them and the seam frames); text-only ``seconds`` stay <= 10.
 
     ``refine`` (0..1; default ``None`` = :data:`DEFAULT_REFINE` with a cue, nothing without one):
-    the cue-fit refinement (:func:`~anyact_runtime.refine.refine_to_cue`), a geometric post-process
+    the cue-fit refinement (:func:`~anyact_runtime.generation.refine.refine_to_cue`), a geometric post-process
     that bends the head and limbs towards the cue in its best view at that strength, planted feet
     kept; ``info["refine"]`` holds JD-Min before (the learned result) and after. ``refine=0`` gives
     the learned result alone. On by default because ``make eval`` / ``make eval-ood`` measured it
     closer to the cue with no worse jitter, foot skating or floating (README, issue 10 §5).
 
-    Edits (see :mod:`anyact_runtime.edits`), applied to the generated motion in this order:
+    Edits (see :mod:`anyact_runtime.motion.edits`), applied to the generated motion in this order:
     ``path`` (planar waypoints in metres, a post-hoc root override), ``jump_height`` (factor),
     ``arm_spread`` (degrees)."""
-    from . import edits
+    from ..motion import edits
 
     if video is not None:
         if cue is not None:
             raise AnyActError("give either a video or a cue, not both")
-        from .vfe import extract_cue
+        from ..vfe.router import extract_cue
         cue, extracted = extract_cue(video, keypoints, path=extract, stride=stride, progress=progress,
                                      start=start, end=end, allow_sparse=allow_sparse)
         if info is not None:
@@ -467,7 +467,7 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     elif start is not None or end is not None:
         raise AnyActError("start/end pick a stretch of a video: give video=... (a cue file is used whole)")
     if cue is not None and not hasattr(cue, "joints"):
-        from .cue import Cue
+        from ..cue.cue import Cue
         cue = Cue.load(cue)
     try:
         opts = SampleOptions(**sample_options)
@@ -482,7 +482,7 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
             raise AnyActError(f"refine={refine:g} bends the motion towards a cue: give a video or a cue file")
     motion = default_generator().generate(text, seconds, seed, opts, cue=cue, info=info)
     if refine:
-        from .cue import normalized
+        from ..cue.cue import normalized
         from .refine import refine_to_cue
         cj, cm = normalized(cue)
         motion, report = refine_to_cue(motion, cj[:motion.num_frames], cm[:motion.num_frames], refine)

@@ -1,6 +1,6 @@
-"""Motion previews: a :class:`~anyact_runtime.motion.Motion` as a shaded body on a ground plane.
+"""Motion previews: a :class:`~anyact_runtime.motion.motion.Motion` as a shaded body on a ground plane.
 
-:func:`render` (also :meth:`Motion.render <anyact_runtime.motion.Motion.render>`) writes a short
+:func:`render` (also :meth:`Motion.render <anyact_runtime.motion.motion.Motion.render>`) writes a short
 video (``.mp4``; ``.avi`` with MJPG where mp4v is missing) or a ``.gif`` of the motion:
 
 * the body is a set of capsules on the 22-joint skeleton (head a sphere with a small "nose"
@@ -25,7 +25,7 @@ The ground (the y = 0 plane in the same camera, checkered, fading to its mean co
 horizon) and its blob shadows are computed per pixel and shared by both backends.
 
 With ``video`` the output is side by side: the input clip (letterboxed, with the cue drawn by
-:func:`anyact_runtime.overlay.draw_cue_frame` when ``cue`` is given) on the left, the body on the
+:func:`anyact_runtime.render.overlay.draw_cue_frame` when ``cue`` is given) on the left, the body on the
 right, time-aligned: output frame ``k`` is at ``t = k / fps``; the motion is sampled at
 ``t * motion.fps`` (linear interpolation), the clip shows frame ``round(t * video_fps)`` and the
 cue frame ``round(t * video_fps / stride)`` (cue frame ``c`` is video frame ``c * stride``, as
@@ -48,8 +48,8 @@ from typing import Callable, Iterator
 import cv2
 import numpy as np
 
-from . import skeleton as sk
-from .errors import AnyActError
+from ..errors import AnyActError
+from ..motion import skeleton as sk
 
 __all__ = ["PreviewError", "render", "SUFFIXES", "BACKENDS"]
 
@@ -580,7 +580,7 @@ class _PyrenderBody:
 # ----------------------------------------------------------------------------------------------
 
 def _write_video(path: Path, frames: Iterator[np.ndarray], fps: float, size: tuple[int, int]) -> Path:
-    from .synthetic import open_writer
+    from .writers import open_writer
 
     writer, actual = open_writer(path, fps, size)
     try:
@@ -646,8 +646,8 @@ class _ClipPanel:
     """Streams the clip frames needed by the output times and draws the cue on them."""
 
     def __init__(self, video, cue, times: np.ndarray, stride: int, size: tuple[int, int]):
-        from .cue import Cue, CueError
-        from .video import VideoError, iter_frames, probe
+        from ..cue.cue import Cue, CueError
+        from ..vfe.video import VideoError, iter_frames, probe
 
         try:
             self.info = probe(video)
@@ -756,10 +756,10 @@ def render(motion, path, *, video=None, cue=None, size=(480, 360), backend="auto
     requested; an .mp4 falls back to MJPG .avi where mp4v is not available, and the returned
     ``path`` is the file written. See the module docstring for the time alignment.
     """
-    from .motion import Motion
+    from ..motion.motion import Motion
 
     if not isinstance(motion, Motion):
-        raise PreviewError(f"render needs an anyact_runtime.motion.Motion, got {type(motion).__name__}")
+        raise PreviewError(f"render needs an anyact_runtime.motion.motion.Motion, got {type(motion).__name__}")
     rot = np.asarray(motion.rotations)
     if rot.ndim != 4 or rot.shape[0] < 1 or np.asarray(motion.root_positions).shape[0] != rot.shape[0]:
         raise PreviewError(f"the motion is empty or malformed (rotations {rot.shape}, root_positions "

@@ -95,10 +95,10 @@ from typing import Mapping, Sequence
 import cv2
 import numpy as np
 
-from .cue import Cue
-from .errors import AnyActError
-from .keypoints import Keyframe, keyframes_to_dict, load_keypoints
-from .skeleton import CUE_JOINT_NAMES
+from ..cue.cue import Cue
+from ..cue.keypoints import Keyframe, keyframes_to_dict, load_keypoints
+from ..errors import AnyActError
+from ..motion.skeleton import CUE_JOINT_NAMES
 from .video import MAX_SECONDS, VideoInfo, check_stride, iter_frames, probe
 
 __all__ = ["TrackerParams", "TrackStats", "TrackingError", "track_keypoints"]
@@ -797,7 +797,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     lost_count = np.zeros(_NJ, np.int64)
     steps = 0
     buf = _FrameBuffer(n_buf, (tsize[1], tsize[0]), p.buffer_mb * 2 ** 20)
-    from .progress import QUIET
+    from ..progress import QUIET
     bar = (progress or QUIET).stage("tracking", m + n_buf)
     tick = bar.__enter__()
     try:

@@ -1,7 +1,7 @@
 """Evaluation metrics for generated motions — numpy only (the runtime never imports torch).
 
 Every metric takes plain arrays and returns plain Python numbers. Conventions are those of
-:mod:`anyact_runtime.skeleton`: joint positions in **metres**, **y up**, the floor is the plane
+:mod:`anyact_runtime.motion.skeleton`: joint positions in **metres**, **y up**, the floor is the plane
 ``y = 0``, a character at rest faces +z with its left side towards +x. ``joints`` arrays are
 ``(F, 22, 3)`` (frames, skeleton joints, xyz) sampled at ``fps`` frames per second (the model
 rate is 20 fps). Every function raises ``ValueError`` with a message naming the problem for a
@@ -29,7 +29,7 @@ axes ``right = (cos(yaw), 0, -sin(yaw))`` and ``down = -up`` with
 ``up = (-sin(yaw) sin(pitch), cos(pitch), -cos(yaw) sin(pitch))``: image x grows to the right and
 image y grows **downwards** (world up maps to image up, i.e. to smaller y), like pixel
 coordinates. Depth is discarded; translation and scale do not matter because both sides of JD
-are normalised by :func:`anyact_runtime.cue.normalize_cue_array`.
+are normalised by :func:`anyact_runtime.cue.cue.normalize_cue_array`.
 """
 from __future__ import annotations
 
@@ -37,8 +37,8 @@ import numbers
 
 import numpy as np
 
-from .cue import normalize_cue_array
-from .skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES, JOINT_INDEX, NUM_JOINTS
+from ..cue.cue import normalize_cue_array
+from ..motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES, JOINT_INDEX, NUM_JOINTS
 
 NUM_CUE_JOINTS = len(CUE_JOINT_NAMES)
 
@@ -215,7 +215,7 @@ def jd(
     Definition (dimensionless, in normalised cue units):
 
     1. ``sparse3d`` ``(F, 10, 3)`` — the generated motion's 10 cue joints in the order of
-       :data:`anyact_runtime.skeleton.CUE_SKELETON_JOINTS` — is projected with the orthographic
+       :data:`anyact_runtime.motion.skeleton.CUE_SKELETON_JOINTS` — is projected with the orthographic
        view projection of the module docstring at ``(yaw, pitch)`` (radians) to ``(F, 10, 2)``
        (x right, y down).
     2. The projection is normalised with ``normalize_cue_array(proj, cue mask)``: root
@@ -297,7 +297,7 @@ def jd_min(
 ) -> tuple[float, int]:
     """JD-Min: the minimum of :func:`jd` over a view set, and the index of the best view.
 
-    ``joints22`` ``(F, 22, 3)`` (metres); its :data:`~anyact_runtime.skeleton.CUE_JOINT_INDICES`
+    ``joints22`` ``(F, 22, 3)`` (metres); its :data:`~anyact_runtime.motion.skeleton.CUE_JOINT_INDICES`
     give the 10 sparse 3D joints. ``cue_joints`` ``(F, 10, 2)`` and ``cue_mask`` ``(F, 10)`` as in
     :func:`jd`; the motion and the cue must have the same number of frames (ValueError naming both
     otherwise). ``views`` ``(V, 2)`` (yaw, pitch) radians, by default the 100 views

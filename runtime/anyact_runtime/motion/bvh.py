@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BvhError
+from ..errors import BvhError
 from .rotations import euler_to_matrix
 
 _POS = ("Xposition", "Yposition", "Zposition")

@@ -25,10 +25,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import AnyActError
-from .keypoint_sets import KEYPOINT_SETS, to_cue
-from .resources import models_dir
-from .sessions import session
+from ..cue.keypoint_sets import KEYPOINT_SETS, to_cue
+from ..errors import AnyActError
+from ..resources import models_dir
+from ..sessions import session
 
 HEAD_KINDS = ("human", "animal")
 CROP_MARGIN = 1.35

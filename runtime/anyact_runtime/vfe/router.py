@@ -1,9 +1,9 @@
 """The video feature extractor: video -> sparse 2D cue, choosing its path (the router).
 
 * **keypoints given** (path A): the user's clicked joints are tracked through the video
-  (:func:`~anyact_runtime.tracking.track_keypoints`); this works for any character and always
+  (:func:`~anyact_runtime.vfe.tracking.track_keypoints`); this works for any character and always
   overrides the automatic paths.
-* **no keypoints** (path B): both learned heads (:mod:`~anyact_runtime.heads`) look at
+* **no keypoints** (path B): both learned heads (:mod:`~anyact_runtime.vfe.heads`) look at
   ``ROUTER_FRAMES`` frames spread over the clip; the head whose mapped cue joints are more
   confident (mean of the per-frame median confidence) wins if that score reaches
   ``ROUTER_MIN_SCORE``, and then runs on every frame. Otherwise a :class:`RouterError` says
@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cue import Cue
-from .errors import AnyActError
-from .skeleton import CUE_JOINT_NAMES
+from ..cue.cue import Cue
+from ..errors import AnyActError
+from ..motion.skeleton import CUE_JOINT_NAMES
 from .video import MAX_SECONDS, check_stride, iter_frames, probe
 
 PATHS = ("auto", "track", "human", "animal")
@@ -152,7 +152,7 @@ class RouterError(AnyActError):
 
 
 def _heads(model_dir=None, kinds=None):
-    from .blazepose import make_head  # "human": BlazePose where it ships (runtime/anyact_runtime/blazepose.py)
+    from .blazepose import make_head  # "human": BlazePose where it ships (runtime/anyact_runtime/vfe/blazepose.py)
     from .heads import HEAD_KINDS, HeadError
     try:
         return {k: make_head(k, model_dir) for k in (kinds or HEAD_KINDS)}
@@ -162,8 +162,8 @@ def _heads(model_dir=None, kinds=None):
 
 def route(video, info=None, model_dir=None, heads=None) -> tuple[str, dict]:
     """Pick a learned head for a video: returns (kind, {kind: score})."""
+    from ..cue.keypoint_sets import to_cue
     from .heads import THRESHOLD
-    from .keypoint_sets import to_cue
 
     info = info or probe(video)
     heads = heads or _heads(model_dir)
@@ -193,7 +193,7 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
     ``start`` / ``end``: the stretch in seconds (:func:`frame_range`). ``info["report"]`` is
     :func:`cue_report`; under :data:`MIN_VALID_SHARE` valid, :class:`SparseCueError` unless
     ``allow_sparse``."""
-    from .progress import QUIET
+    from ..progress import QUIET
     progress = progress or QUIET
     if path not in PATHS:
         raise AnyActError(f"unknown extraction path {path!r}; expected one of {PATHS}")

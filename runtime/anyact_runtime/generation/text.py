@@ -47,9 +47,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .errors import AnyActError
-from .resources import model_path
-from .sessions import session
+from ..errors import AnyActError
+from ..resources import model_path
+from ..sessions import session
 
 __all__ = [
     "TEXT_DIM", "MAX_LENGTH", "DEFAULT_MODEL_DIR", "default_model_dir",

@@ -11,10 +11,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .cue import Cue
-from .skeleton import CUE_JOINT_NAMES
-from .synthetic import open_writer
-from .video import iter_frames, probe
+from ..cue.cue import Cue
+from ..motion.skeleton import CUE_JOINT_NAMES
+from ..vfe.video import iter_frames, probe
+from .writers import open_writer
 
 BONES = ((0, 1), (0, 2), (2, 3), (0, 4), (4, 5), (0, 6), (6, 7), (0, 8), (8, 9))
 COLOURS = {0: (255, 255, 255), 1: (255, 255, 255), 2: (0, 200, 255), 3: (0, 200, 255), 4: (255, 120, 0),

@@ -4,7 +4,7 @@
 * ``AP10K``: the AP-10K animal keypoints (animal head), in AP-10K's order.
 
 ``to_cue(points, conf, kind)`` maps (F, 17, 2) detections and (F, 17) confidences to the cue's
-10 joints (order of :data:`~anyact_runtime.skeleton.CUE_JOINT_NAMES`) and a per-joint
+10 joints (order of :data:`~anyact_runtime.motion.skeleton.CUE_JOINT_NAMES`) and a per-joint
 confidence. Each cue joint is the confidence-weighted mean of its source keypoints; its
 confidence is the *minimum* over the sources it needs (``all``) or the maximum over the ones it
 can use (``any``):
@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .skeleton import CUE_JOINT_NAMES
+from ..motion.skeleton import CUE_JOINT_NAMES
 
 COCO17 = ("nose", "l_eye", "r_eye", "l_ear", "r_ear", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow",
           "l_wrist", "r_wrist", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")

@@ -1,7 +1,7 @@
 """User keypoints: the JSON file a user writes (or a UI saves) by clicking joints on a frame.
 
 Path A of the Versatile Feature Extractor starts from these clicks and tracks them through the
-video (:mod:`anyact_runtime.tracking`). They work for any character: a dog's "l_wrist" is simply
+video (:mod:`anyact_runtime.vfe.tracking`). They work for any character: a dog's "l_wrist" is simply
 the point the user decided to call its left front paw.
 
 Schema
@@ -27,7 +27,7 @@ or several keyframes (the tracker re-anchors every point at each keyframe that g
 * ``[x, y]``: two finite JSON numbers in **image pixels of the original video**, x to the
   right, y down, origin at the top-left corner of the image, continuous coordinates: the image
   spans ``[0, width] x [0, height]`` (the centre of the top-left pixel is ``[0.5, 0.5]``), the
-  convention of :class:`~anyact_runtime.cue.Cue`.
+  convention of :class:`~anyact_runtime.cue.cue.Cue`.
 * An optional top-level ``"comment"`` string is ignored. Anything else is an error (so a typo
   such as ``"keyframe"`` or ``"point"`` is reported rather than silently ignored).
 
@@ -47,8 +47,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import AnyActError
-from .skeleton import CUE_JOINT_NAMES
+from ..errors import AnyActError
+from ..motion.skeleton import CUE_JOINT_NAMES
 
 __all__ = ["MAX_FILE_BYTES", "MAX_KEYFRAMES", "KeypointError", "Keyframe", "load_keypoints",
            "keyframes_to_dict", "save_keypoints"]
@@ -66,7 +66,7 @@ class KeypointError(AnyActError):
 class Keyframe:
     """User points on one frame: ``frame`` (0-based video frame index) and ``points``, a dict
     joint name -> ``(x, y)`` pixels (x right, y down, continuous coordinates), in the order of
-    :data:`~anyact_runtime.skeleton.CUE_JOINT_NAMES`."""
+    :data:`~anyact_runtime.motion.skeleton.CUE_JOINT_NAMES`."""
 
     frame: int
     points: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -236,7 +236,7 @@ def load_keypoints(source: str | Path | Mapping, video_info: Any = None) -> list
     """Read and validate user keypoints; returns the keyframes sorted by frame.
 
     ``source``: a path to a JSON file, or the already-parsed object (a dict). ``video_info``: the
-    :class:`~anyact_runtime.video.VideoInfo` of the clip the points were clicked on; with it,
+    :class:`~anyact_runtime.vfe.video.VideoInfo` of the clip the points were clicked on; with it,
     frame indices must lie in ``[0, frame_count - 1]`` and points inside ``[0, width] x [0,
     height]`` (``None`` checks only the schema). See the module docstring for the schema.
 

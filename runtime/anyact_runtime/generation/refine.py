@@ -10,7 +10,7 @@ runs with ``--refine``), beside the learned result.
 Method (numpy, per frame, on the motion's rotations, so bone lengths are kept exactly):
 
 1. **Best view.** The motion's 10 cue joints are compared with the cue in the 100 JD-Min views
-   (:data:`anyact_runtime.metrics.JD_VIEWS`); the best view's image axes (right, down) and the
+   (:data:`anyact_runtime.geometry.metrics.JD_VIEWS`); the best view's image axes (right, down) and the
    motion's normalisation scale in that view turn the normalised cue back into metres.
 2. **Targets.** Each valid cue joint's 2D error in that view, times ``strength``, smoothed over time
    (a Gaussian of ``smooth`` frames, weighted by the cue mask so missing joints pull nothing), moves
@@ -25,7 +25,7 @@ Method (numpy, per frame, on the motion's rotations, so bone lengths are kept ex
    on the middle joint's frame-to-frame motion, so it never flips round the circle); knees never
    bend backwards. The two bones turn by shortest arcs; hands keep their local rotation and feet
    their world rotation (planted feet stay flat).
-5. **Feet and root.** A foot in contact in the generated motion (:func:`~anyact_runtime.features.
+5. **Feet and root.** A foot in contact in the generated motion (:func:`~anyact_runtime.motion.features.
    foot_contacts`, eased over a few frames) keeps its ankle where it was generated (its knee may
    still swivel towards the cue); a moving foot's ankle never goes below a planted ankle's height
    (``ANKLE_FLOOR``). From the second pass on, the root moves vertically only, so that each frame's
@@ -44,13 +44,13 @@ import numbers
 
 import numpy as np
 
-from . import skeleton as sk
-from .cue import normalize_cue_array
-from .errors import AnyActError
-from .features import foot_contacts
-from .metrics import JD_VIEWS, jd_per_view, view_axes
-from .motion import Motion, forward_kinematics, local_rotations
-from .rotations import matrix_to_quat, quat_to_matrix, rotation_between
+from ..cue.cue import normalize_cue_array
+from ..errors import AnyActError
+from ..geometry.metrics import JD_VIEWS, jd_per_view, view_axes
+from ..motion import skeleton as sk
+from ..motion.features import foot_contacts
+from ..motion.motion import Motion, forward_kinematics, local_rotations
+from ..motion.rotations import matrix_to_quat, quat_to_matrix, rotation_between
 
 __all__ = ["refine_to_cue", "check_strength", "MAX_SPINE_DEG", "CIRCLE_SAMPLES"]
 
@@ -183,7 +183,7 @@ def refine_to_cue(motion: Motion, cue_joints: np.ndarray, cue_mask: np.ndarray, 
                   iterations: int = 3, smooth: float = 1.0, views: np.ndarray = JD_VIEWS) -> tuple[Motion, dict]:
     """Bend `motion`'s head and limbs towards the normalised cue (see the module docstring).
 
-    cue_joints (F, 10, 2) and cue_mask (F, 10) as :func:`anyact_runtime.cue.normalized` gives them,
+    cue_joints (F, 10, 2) and cue_mask (F, 10) as :func:`anyact_runtime.cue.cue.normalized` gives them,
     F = the motion's frames; strength in [0, 1] (0 returns the motion unchanged); iterations 1..5;
     smooth: the Gaussian sigma in frames (0..5) of the 2D corrections. AnyActError names a bad
     argument."""

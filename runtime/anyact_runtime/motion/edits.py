@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import AnyActError
 from . import skeleton as sk
-from .errors import AnyActError
 from .features import facing_angles
 from .motion import Motion
 from .rotations import axis_rotation, yaw_matrix

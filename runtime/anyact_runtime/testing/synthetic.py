@@ -1,8 +1,8 @@
 """Synthetic test clips with known 2D joints: a textured articulated figure rendered with OpenCV.
 
 Any ``(F, 22, 3)`` array of world joint positions on the canonical skeleton (metres, y up; from
-a mocap :class:`~anyact_runtime.motion.Motion` via :func:`render_motion`, or procedural, e.g.
-:func:`procedural_figure`) is filmed through a pinhole :class:`~anyact_runtime.projection.Camera`
+a mocap :class:`~anyact_runtime.motion.motion.Motion` via :func:`render_motion`, or procedural, e.g.
+:func:`procedural_figure`) is filmed through a pinhole :class:`~anyact_runtime.geometry.projection.Camera`
 and drawn as a simple articulated figure:
 
 * every bone is a filled, anti-aliased **capsule** (thick limbs: thighs 8 cm radius, upper arms
@@ -18,7 +18,7 @@ and drawn as a simple articulated figure:
   with ``cv2.VideoWriter`` (``mp4v`` in .mp4, falling back to ``MJPG`` in .avi).
 
 Ground truth (:class:`SyntheticClip`): the projected 10 cue joints per frame in the
-:class:`~anyact_runtime.cue.Cue` convention (pixels, x right, y down, continuous coordinates:
+:class:`~anyact_runtime.cue.cue.Cue` convention (pixels, x right, y down, continuous coordinates:
 the image spans ``[0, w] x [0, h]``; the pixel with index (i, j) covers [j, j+1] x [i, i+1]),
 ``in_frame`` (projectable and inside the image) and ``visible`` (in frame **and** the pixel under
 the joint shows one of the joint's own body parts: not hidden by an occluder or another part).
@@ -33,12 +33,13 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from .cue import Cue
-from .projection import Camera, in_image, look_at_camera, project
-from .skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES, JOINT_INDEX, NUM_JOINTS
+from ..cue.cue import Cue
+from ..geometry.projection import Camera, in_image, look_at_camera, project
+from ..motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES, JOINT_INDEX, NUM_JOINTS
+from ..render.writers import open_writer
 
 __all__ = ["SyntheticClip", "procedural_figure", "fit_camera", "render_clip", "render_motion",
-           "open_writer", "DEFAULT_SIZE", "DEFAULT_FPS"]
+           "DEFAULT_SIZE", "DEFAULT_FPS"]
 
 DEFAULT_SIZE = (854, 480)
 DEFAULT_FPS = 30.0
@@ -202,7 +203,7 @@ def procedural_figure(frames: int, fps: float = DEFAULT_FPS, *, rate_hz: float =
 def fit_camera(joints22: np.ndarray, size: Sequence[int] = DEFAULT_SIZE, *, yaw_deg: float = 0.0,
                pitch_deg: float = 5.0, fov_deg: float = 50.0, fill: float = 0.85,
                follow: bool = False) -> Camera:
-    """A camera from direction (``yaw_deg``, ``pitch_deg``) (see :mod:`~anyact_runtime.projection`)
+    """A camera from direction (``yaw_deg``, ``pitch_deg``) (see :mod:`~anyact_runtime.geometry.projection`)
     with horizontal field of view ``fov_deg``.
 
     ``follow=False``: static, every joint of every frame inside ``fill`` of the image.
@@ -272,23 +273,6 @@ def _virtual_points(j: np.ndarray) -> np.ndarray:
     toe_l = j[:, _J["Toes_L"]] + 0.04 * _unit(j[:, _J["Toes_L"]] - j[:, _J["Foot_L"]])
     toe_r = j[:, _J["Toes_R"]] + 0.04 * _unit(j[:, _J["Toes_R"]] - j[:, _J["Foot_R"]])
     return np.stack([head, hand_l, hand_r, toe_l, toe_r], axis=1)
-
-
-def open_writer(path: str | Path, fps: float, size: Sequence[int]) -> tuple[cv2.VideoWriter, Path]:
-    """A ``cv2.VideoWriter`` for ``path``: ``mp4v`` (.mp4) first, then ``MJPG`` (.avi; the suffix
-    is changed if needed). Returns the writer and the path actually written."""
-    path = Path(path)
-    tries = [("mp4v", path.with_suffix(".mp4")), ("MJPG", path.with_suffix(".avi"))]
-    if path.suffix.lower() == ".avi":
-        tries = [("MJPG", path), ("mp4v", path.with_suffix(".mp4"))]
-    for code, p in tries:
-        writer = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*code), float(fps), tuple(int(v) for v in size))
-        if writer.isOpened():
-            if code == "MJPG":
-                writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 95)
-            return writer, p
-        writer.release()
-    raise RuntimeError(f"no working video codec (tried mp4v, MJPG) to write {path}")
 
 
 def _capsule_hull(a: np.ndarray, b: np.ndarray, ra: float, rb: float, n: int = 20) -> np.ndarray:
@@ -457,7 +441,7 @@ def render_clip(joints22: np.ndarray, path: str | Path, *, camera: Camera | None
 
 
 def render_motion(motion, path: str | Path, *, fps: float = DEFAULT_FPS, **kwargs) -> SyntheticClip:
-    """Render a :class:`~anyact_runtime.motion.Motion` (e.g. ``Motion.load_bvh(...)``) resampled
+    """Render a :class:`~anyact_runtime.motion.motion.Motion` (e.g. ``Motion.load_bvh(...)``) resampled
     to ``fps``; ``kwargs`` go to :func:`render_clip`."""
     m = motion.resample(fps) if abs(motion.fps - fps) > 1e-9 else motion
     return render_clip(m.joints(), path, fps=fps, **kwargs)

@@ -1,0 +1,1 @@
+"""The motion core: the canonical skeleton, rotations, the Motion type, its BVH files, features and edits."""

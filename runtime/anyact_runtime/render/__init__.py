@@ -1,0 +1,1 @@
+"""Rendering: video writers, the cue overlay and the motion previews."""
