@@ -24,6 +24,8 @@ from anyact_runtime.motion.rotations import axis_rotation  # noqa: E402
 from anyact_training import adapter_data, augment, tokens  # noqa: E402
 from anyact_training.common import save_checkpoint  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 VIEWS = 2
 
 # name, split, frames, captions, source (None: the manifest entry has no "source")

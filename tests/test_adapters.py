@@ -8,6 +8,8 @@ torch = pytest.importorskip("torch")
 from anyact_training.adapters import Adapter, adapted_logits, alignment_loss, orthogonality_loss  # noqa: E402
 from anyact_training.generator import MaskTransformer, TransformerConfig  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 
 def tiny():
     torch.manual_seed(0)

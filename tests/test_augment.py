@@ -14,6 +14,8 @@ from anyact_runtime.motion.rotations import axis_rotation, euler_to_matrix, yaw_
 from anyact_training import augment as A
 from tests.test_projection import walking_figure
 
+pytestmark = pytest.mark.torch
+
 FPS = 20.0
 J = sk.JOINT_INDEX
 
@@ -128,6 +130,7 @@ def test_time_warp_2x_halves_the_period_synthetic():
     assert abs(f0 / f2 - 2.0) < 0.05, (f0, f2)
 
 
+@pytest.mark.data
 def test_time_warp_2x_halves_the_period_bandai_walk(data_takes):
     manifest, index, load = data_takes
     walks = sorted((t["frames"], t["file"]) for t in manifest["takes"]
@@ -266,6 +269,7 @@ def test_mirror_keeps_a_valid_root_and_swaps_facing():
     np.testing.assert_allclose(np.angle(np.exp(1j * (th + thm))), 0.0, atol=1e-4)
 
 
+@pytest.mark.data
 def test_mirror_frames_match_the_data(data_takes):
     """The leaf joints' reflections are not fixed by the offsets: on real takes the yaw-aligned
     mean of W_mirror(j)^T diag(-1,1,1) W_j has the signs of MIRROR_SIGNS on its diagonal."""

@@ -50,6 +50,7 @@ def _failures(path: Path) -> dict:
     return {f["row"]: f for f in map(json.loads, path.read_text().splitlines())}
 
 
+@pytest.mark.data
 def test_pool_batch_resume_and_failures(manifest, tmp_path):
     path, cue = manifest
     res = run_batch(path, workers=2)
@@ -97,6 +98,7 @@ def test_csv_manifest_and_the_cli(tmp_path):
     assert out.returncode == 2 and "unknown CSV column" in out.stderr and "'txt'" in out.stderr, out.stderr
 
 
+@pytest.mark.data
 def test_ray_batch_on_a_local_ray_matches_the_pool(manifest, tmp_path, monkeypatch):
     ray = pytest.importorskip("ray")
     path, cue = manifest

@@ -16,6 +16,7 @@ from anyact_runtime.motion.motion import Motion
 BLENDER = shutil.which("blender")
 
 
+@pytest.mark.data
 @pytest.mark.skipif(BLENDER is None, reason="blender not installed (apt-get install blender)")
 def test_blender_imports_our_bvh(tmp_path, raw_takes):
     m = Motion.load_bvh(raw_takes["dataset-2_wave-right-hand_normal_001.bvh"]).resample(20.0).slice(0, 24)

@@ -19,6 +19,8 @@ import pytest
 
 from tests.test_server import CUE_MODEL, ServerProcess, bvh_frames
 
+pytestmark = pytest.mark.browser
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMEDRIVER = "/usr/bin/chromedriver"
 CHROME_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

@@ -46,6 +46,7 @@ def test_writer_is_deterministic(tmp_path):
     assert (tmp_path / "a.bvh").read_bytes() == (tmp_path / "b.bvh").read_bytes()
 
 
+@pytest.mark.data
 def test_source_take_maps_to_canonical(raw_takes):
     path = raw_takes["dataset-2_walk_normal_001.bvh"]
     data = read_bvh(path)
@@ -93,13 +94,17 @@ def test_independent_fk_bvhio(tmp_path):
             assert np.abs(pw - ours[f, k]).max() < 0.1, (f, name)  # 0.1 cm = 1 mm
 
 
+_HEAD = "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation Zrotation\n"
+
+
 @pytest.mark.parametrize("text,reason", [
-    ("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation Zrotation\n}\nMOTION\nFrames: 0\nFrame Time: 0.05\n", "zero frames"),
-    ("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation Zrotation\n}\nMOTION\nFrames: 2\nFrame Time: 0.05\n1 2 3\n4 5\n", "truncated"),
-    ("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation Zrotation\n}\nMOTION\nFrames: 1\nFrame Time: 0.05\n1 nan 3\n", "non-finite"),
+    (_HEAD + "}\nMOTION\nFrames: 0\nFrame Time: 0.05\n", "zero frames"),
+    (_HEAD + "}\nMOTION\nFrames: 2\nFrame Time: 0.05\n1 2 3\n4 5\n", "truncated"),
+    (_HEAD + "}\nMOTION\nFrames: 1\nFrame Time: 0.05\n1 nan 3\n", "non-finite"),
     ("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation Zrotation\n", "no MOTION"),
-    ("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 2 Xrotation Wobble\n}\nMOTION\nFrames: 1\nFrame Time: 0.05\n1 2\n", "bad CHANNELS"),
-    ("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation Zrotation\n}\nMOTION\nFrames: 1\nFrame Time: 0\n1 2 3\n", "Frame Time"),
+    ("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 2 Xrotation Wobble\n}\nMOTION\nFrames: 1\nFrame Time: 0.05\n1 2\n",
+     "bad CHANNELS"),
+    (_HEAD + "}\nMOTION\nFrames: 1\nFrame Time: 0\n1 2 3\n", "Frame Time"),
     ("hello world", "no MOTION"),
 ])
 def test_bad_bvh_text_raises_named_error(text, reason):

@@ -58,6 +58,7 @@ def _feeder(draws):
     return lambda shape: next(it).reshape(shape)
 
 
+@pytest.mark.torch
 @pytest.mark.parametrize("k,n", [(1, 9), (3, 4)])
 def test_split_rows_equal_the_cue_graph_rows(tiny, k, n):
     base_dir, cue_dir, _, mask, *_ = tiny
@@ -76,6 +77,7 @@ def test_split_rows_equal_the_cue_graph_rows(tiny, k, n):
     np.testing.assert_array_equal(gen.cue_logits(ids[0], text, cue), np.stack([r[0] for r in batched]))
 
 
+@pytest.mark.torch
 @pytest.mark.parametrize("seed,n", [(0, 12), (1, 3)])
 def test_batched_candidates_equal_single_loops_and_the_reference(tiny, seed, n):
     from anyact_training.reference import reference_tokens
@@ -97,6 +99,7 @@ def test_batched_candidates_equal_single_loops_and_the_reference(tiny, seed, n):
         np.testing.assert_array_equal(split[i], ref)
 
 
+@pytest.mark.torch
 def test_cue_graph_on_another_base_is_not_split(tiny):
     _, cue_dir, other_dir, mask, *_ = tiny
     gen = BaseGenerator(other_dir, cue_model_dir=cue_dir)
@@ -198,7 +201,8 @@ def test_k1_is_byte_identical_to_the_loop_before_candidates(tmp_path, cue3s, spl
         opts = SampleOptions(**kw)
         rng = np.random.default_rng(seed)
         legacy = _legacy_tokens(gen, vec, rng.random, opts, cue_feat=gen.cue_features(cue3s))
-        np.testing.assert_array_equal(gen.sample_tokens_cue(vec, gen.cue_features(cue3s), np.random.default_rng(seed).random, opts), legacy)
+        tokens = gen.sample_tokens_cue(vec, gen.cue_features(cue3s), np.random.default_rng(seed).random, opts)
+        np.testing.assert_array_equal(tokens, legacy)
         want = _bvh(features_to_motion(gen.decode(legacy), FPS), tmp_path / "legacy.bvh")
         for k_opt in ({}, {"candidates": 1}):
             info: dict = {}

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from anyact_runtime.cli import main
 from anyact_runtime.cue.cue import Cue
@@ -14,6 +15,7 @@ from anyact_runtime.motion.features import FPS
 from anyact_runtime.motion.motion import Motion
 
 
+@pytest.mark.data
 def test_metrics_with_matching_cue(tmp_path, raw_takes, capsys):
     m = Motion.load_bvh(raw_takes["dataset-2_walk_normal_001.bvh"]).resample(FPS)
     bvh = tmp_path / "walk.bvh"
@@ -38,6 +40,7 @@ def test_metrics_errors_exit_2(tmp_path, capsys):
     assert main(["metrics", str(tmp_path / "nope.bvh")]) == 2
 
 
+@pytest.mark.data
 def test_metrics_cue_length_mismatch(tmp_path, raw_takes, capsys):
     m = Motion.load_bvh(raw_takes["dataset-2_walk_normal_001.bvh"]).resample(FPS)
     bvh = tmp_path / "walk.bvh"
@@ -50,7 +53,8 @@ def test_metrics_cue_length_mismatch(tmp_path, raw_takes, capsys):
 
 def test_demo_round_trip(tmp_path):
     from tests.conftest import SHARED
-    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "roundtrip", "--shared", str(SHARED), "-o", str(tmp_path), "--json"],
+    out = subprocess.run([sys.executable, "-m", "anyact_runtime.cli", "roundtrip", "--shared", str(SHARED),
+                          "-o", str(tmp_path), "--json"],
                          capture_output=True, text=True, check=True)
     res = json.loads(out.stdout)
     assert res["max_joint_error_mm"] < 1.0

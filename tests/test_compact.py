@@ -18,6 +18,8 @@ from anyact_export import compact as C  # noqa: E402
 from anyact_runtime.resources import MODEL_KINDS, models_dir  # noqa: E402
 from anyact_runtime.sessions import session  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 
 def _sha(p):
     return hashlib.sha256(p.read_bytes()).hexdigest()
@@ -99,7 +101,8 @@ def test_residual_storage_is_closer_to_fp32(tiny_base, tmp_path):
     big = [t.name for t in onnx.load(str(src)).graph.initializer if np.prod(t.dims) >= C.MIN_ELEMENTS]
     assert big and all(by_name[n].data_type == TensorProto.FLOAT16 for n in big)
     rng = np.random.default_rng(2)
-    feeds = {"tokens": rng.integers(0, 24, (2, 6, 3)), "q": np.array([1, 2]), "text": rng.normal(size=(2, 384)).astype(np.float32),
+    feeds = {"tokens": rng.integers(0, 24, (2, 6, 3)), "q": np.array([1, 2]),
+             "text": rng.normal(size=(2, 384)).astype(np.float32),
              "drop": np.zeros(2, np.float32), "lengths": np.full(2, 6, np.int64)}
     full = session(src).run(None, feeds)[0]
     e16 = np.abs(session(tmp_path / "r16.onnx").run(None, feeds)[0] - full).max()

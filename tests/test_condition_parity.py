@@ -16,6 +16,8 @@ from anyact_runtime.sessions import session  # noqa: E402
 from anyact_training.adapters import Adapter  # noqa: E402
 from anyact_training.reference import reference_tokens  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):

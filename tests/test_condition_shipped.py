@@ -28,6 +28,7 @@ def test_card_matches_graph():
     assert card["training"]["config"]["lambda_3d"] == 10.0 and card["training"]["config"]["lambda_o"] == 0.01
 
 
+@pytest.mark.data
 def test_cue_guidance_follows_the_cue(test_take_paths):
     takes = [p for p in sorted(test_take_paths) if "walk" in p.name or "run" in p.name or "dance" in p.name][:4]
     assert len(takes) >= 3

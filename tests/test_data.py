@@ -15,7 +15,10 @@ from anyact_runtime.motion.motion import Motion  # noqa: E402
 from anyact_training.captions import CMU_DESCRIPTIONS, captions, cmu_captions  # noqa: E402
 from anyact_training.data import SOURCES, Source, build, take_from_motion  # noqa: E402
 
+pytestmark = pytest.mark.torch
 
+
+@pytest.mark.data
 def test_bad_files_are_reported_and_counted(tmp_path, raw_takes):
     src = tmp_path / "takes"
     src.mkdir()
@@ -47,6 +50,7 @@ def test_bad_files_are_reported_and_counted(tmp_path, raw_takes):
     assert saved["rejected_count"] == 5
 
 
+@pytest.mark.data
 def test_real_manifest_splits_by_take(manifest, processed):
     takes = manifest["takes"]
     assert manifest["takes_used"] + manifest["rejected_count"] == manifest["files_seen"]
@@ -70,6 +74,7 @@ def test_real_manifest_splits_by_take(manifest, processed):
     assert {t["source"] for t in takes} == set(manifest["sources"])
 
 
+@pytest.mark.data
 def test_real_manifest_cmu(manifest, raw_takes):
     """The CMU takes: retargeted BVH on our skeleton beside the raw data, description captions,
     a few takes in val and test, at most 7.4 min of source motion."""
@@ -101,6 +106,7 @@ def test_cmu_captions():
         cmu_captions("moonwalk")
 
 
+@pytest.mark.data
 def test_sources_split_separately(tmp_path, raw_takes):
     """A second source does not change the Bandai split, and its takes carry their source."""
     names = sorted(n for n in raw_takes if n.startswith("dataset-2_walk_normal_"))[:12]

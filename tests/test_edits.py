@@ -38,6 +38,7 @@ def test_jump_scaling_known_answer(jump):
     assert np.array_equal(scale_jump(jump, 2.0).rotations, jump.rotations)  # only the root moves
 
 
+@pytest.mark.data
 def test_arm_spread(walk):
     assert np.allclose(spread_arms(walk, 0.0).joints(), walk.joints(), atol=1e-12)
     j0, j1 = walk.joints(), spread_arms(walk, 30.0).joints()
@@ -45,11 +46,13 @@ def test_arm_spread(walk):
     for hand in ("Hand_L", "Hand_R"):  # both hands lift sideways, away from the chest
         k = sk.JOINT_INDEX[hand]
         assert (j1[:, k, 1] > j0[:, k, 1]).mean() > 0.95
-        assert (np.linalg.norm(j1[:, k] - j1[:, chest], axis=1) >= np.linalg.norm(j0[:, k] - j0[:, chest], axis=1) - 1e-9).mean() > 0.95
+        d1, d0 = (np.linalg.norm(j[:, k] - j[:, chest], axis=1) for j in (j1, j0))
+        assert (d1 >= d0 - 1e-9).mean() > 0.95
     untouched = [k for k in range(sk.NUM_JOINTS) if k not in (7, 8, 9, 11, 12, 13)]
     assert np.allclose(j1[:, untouched], j0[:, untouched], atol=1e-9)
 
 
+@pytest.mark.data
 def test_straight_path_gives_straight_track(walk):
     out = follow_path(walk, [[0.0, 0.0], [40.0, 0.0]])  # straight along +x, longer than the walk
     hips = out.joints()[:, sk.JOINT_INDEX["Hips"]]
@@ -62,6 +65,7 @@ def test_straight_path_gives_straight_track(walk):
     assert np.abs(np.angle(np.exp(1j * (yaw - np.pi / 2)))).mean() < np.deg2rad(15)  # faces +x on average
 
 
+@pytest.mark.data
 def test_bad_edit_arguments(walk):
     for bad in (float("nan"), -1.0, "2", True):
         with pytest.raises(AnyActError, match="jump height"):

@@ -17,6 +17,8 @@ from anyact_runtime.geometry.metrics import dominant_frequency
 from anyact_runtime.motion.skeleton import JOINT_INDEX
 from anyact_training import eval_ood as E
 
+pytestmark = pytest.mark.torch
+
 
 @pytest.fixture(autouse=True)
 def _one_thread(monkeypatch):
@@ -279,6 +281,7 @@ def test_missing_data_and_bad_results_file(tmp_path, capsys):
     assert out.with_suffix(".json").read_text() == "{not json"  # never overwritten
 
 
+@pytest.mark.data
 def test_every_class_of_the_real_reader_has_a_prompt():
     """With `make ood-data` output present: load_hdm05's classes all map onto the prompt table."""
     from tests.conftest import DATA

@@ -12,6 +12,8 @@ from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 
 from .conftest import SHARED
 
+pytestmark = pytest.mark.torch
+
 CLIPS = {"dlclive_dog_clip.avi", "sam2_dog_walkway.mp4", "cockatoo.mp4", "davis_blackswan.mp4", "tfjs_pose_squats.mp4"}
 
 

@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from anyact_runtime.motion import features as F
 from anyact_runtime.motion.motion import Motion
+
+pytestmark = pytest.mark.data
 
 
 def test_round_trip_every_test_take(test_take_paths, tmp_path):

@@ -13,6 +13,8 @@ from anyact_runtime.generation.generator import BaseGenerator, SampleOptions  # 
 from anyact_runtime.sessions import session  # noqa: E402
 from anyact_training.reference import reference_tokens  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
@@ -34,10 +36,12 @@ def test_graphs_match_torch(tiny):
         with torch.no_grad():
             ref_mask = mask(tokens[..., 0], text, drop, lengths).numpy()
             ref_res = res(tokens, q, text, drop, lengths).numpy()
-            ref_dec = (tok.decode(tokens[..., :3].clamp(max=c.num_codes - 1)) * torch.from_numpy(std) + torch.from_numpy(mean)).numpy()
+            ref_dec = tok.decode(tokens[..., :3].clamp(max=c.num_codes - 1)) * torch.from_numpy(std) + torch.from_numpy(mean)
+            ref_dec = ref_dec.numpy()
             ref_len = length(text).numpy()
-        got_mask = session(out / "mask_transformer.onnx").run(None, {"tokens": tokens[..., 0].numpy(), "text": text.numpy(), "drop": drop.numpy(), "lengths": lengths.numpy()})[0]
-        got_res = session(out / "residual_transformer.onnx").run(None, {"tokens": tokens.numpy(), "q": q.numpy(), "text": text.numpy(), "drop": drop.numpy(), "lengths": lengths.numpy()})[0]
+        common = {"text": text.numpy(), "drop": drop.numpy(), "lengths": lengths.numpy()}
+        got_mask = session(out / "mask_transformer.onnx").run(None, {"tokens": tokens[..., 0].numpy(), **common})[0]
+        got_res = session(out / "residual_transformer.onnx").run(None, {"tokens": tokens.numpy(), "q": q.numpy(), **common})[0]
         got_dec = session(out / "decoder.onnx").run(None, {"tokens": tokens[..., :3].clamp(max=c.num_codes - 1).numpy()})[0]
         got_len = session(out / "length_estimator.onnx").run(None, {"text": text.numpy()})[0]
         np.testing.assert_allclose(got_mask, ref_mask, atol=1e-4)

@@ -18,6 +18,8 @@ from anyact_export.vfe import export_head, tiny_head  # noqa: E402
 from anyact_training.keypoint_head import gaussian_targets  # noqa: E402
 from anyact_training.train_keypoints import augment, flip_perm, pck  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 
 @pytest.fixture(scope="module")
 def tiny_dir(tmp_path_factory):

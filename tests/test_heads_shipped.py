@@ -36,6 +36,8 @@ def renders():
     return {"human": human, "animal": animal}
 
 
+@pytest.mark.torch
+@pytest.mark.render
 @pytest.mark.parametrize("kind", ["human", "animal"])
 def test_heads_find_keypoints_on_fresh_renders(kind, renders):
     from anyact_training.train_keypoints import pck
@@ -50,6 +52,8 @@ def test_heads_find_keypoints_on_fresh_renders(kind, renders):
     assert res["detected"] > 0.5, res
 
 
+@pytest.mark.torch
+@pytest.mark.render
 def test_router_tells_people_from_animals(tmp_path):
     """On the project's own renders (the heads' domain): the kangaroo demo clip goes to the
     animal head, a clip of rendered people to the human head. (On real footage the heads are far

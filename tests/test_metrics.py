@@ -11,7 +11,7 @@ import pytest
 
 from anyact_runtime.cue.cue import normalize_cue_array
 from anyact_runtime.geometry import metrics as M
-from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_MIRROR, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
+from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 
 FPS = 20.0
 RUNTIME = Path(__file__).resolve().parents[1] / "runtime"

@@ -22,6 +22,8 @@ from anyact_training.mocap_readers import (
     read_bvh_take,
 )
 
+pytestmark = pytest.mark.torch
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("ANYACT_SHARED", ROOT.parent / "shared"))
 HDM05_ARCHIVE = SHARED / "data" / "mocap" / "hdm05-cuts" / "hdm05-cuts-amc.tar.xz"

@@ -148,6 +148,7 @@ def _check_follows(frames, walker_motion, size):
     assert np.abs(xs - w / 2).max() < 0.12 * w   # and stays centred while it moves 2 m
 
 
+@pytest.mark.render
 @pytest.mark.parametrize("backend", ["opencv", "pyrender"])
 def test_backend_writes_video_with_body_and_following_camera(tmp_path, walker, backend, gl_ok):
     if backend == "pyrender" and not gl_ok:
@@ -166,6 +167,7 @@ def test_backend_writes_video_with_body_and_following_camera(tmp_path, walker, b
     assert np.abs(frames[0].astype(int) - empty.astype(int)).max(axis=2).__gt__(40).sum() > 0.02 * SIZE[0] * SIZE[1]
 
 
+@pytest.mark.render
 def test_backends_frame_the_body_alike(tmp_path, walker, gl_ok):
     if not gl_ok:
         pytest.skip("pyrender / OSMesa not available")

@@ -450,6 +450,7 @@ def test_view_rotation_and_orthographic_projection():
 
 def test_runtime_modules_do_not_import_torch():
     runtime = Path(__file__).resolve().parents[1] / "runtime"
-    code = ("import sys; sys.path.insert(0, %r); import anyact_runtime.cue.cue, anyact_runtime.geometry.projection; "
-            "assert 'torch' not in sys.modules" % str(runtime))
+    code = (f"import sys; sys.path.insert(0, {str(runtime)!r}); "
+            "import anyact_runtime.cue.cue, anyact_runtime.geometry.projection; "
+            "assert 'torch' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

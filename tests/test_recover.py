@@ -23,6 +23,8 @@ from anyact_training.adapters import Adapter  # noqa: E402
 from anyact_training.generator import TransformerConfig  # noqa: E402
 from anyact_training.tokenizer import TokenizerConfig  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 try:
     from anyact_export import compact as C
 except ImportError:  # the compact storage is not there (yet)

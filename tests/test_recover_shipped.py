@@ -17,6 +17,8 @@ from anyact_export.adapter import CueMaskGraph  # noqa: E402
 from anyact_training import recover as R  # noqa: E402
 from anyact_training.adapters import Adapter  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 MODELS = Path(__file__).resolve().parents[1] / "models"
 BASE, COND = MODELS / "base", MODELS / "condition"
 TOL = 1e-4

@@ -165,7 +165,8 @@ def test_generate_refine_needs_a_cue_and_reports():
     info: dict = {}
     plain = generate("a person moves", cue=cue, seed=1, refine=0)  # the learned result alone
     refined = generate("a person moves", cue=cue, seed=1, refine=1.0, info=info)
-    assert info["refine"]["jd_min_before"] == pytest.approx(jd_min(plain.joints(), cj[:plain.num_frames], cm[:plain.num_frames])[0])
+    before = jd_min(plain.joints(), cj[:plain.num_frames], cm[:plain.num_frames])[0]
+    assert info["refine"]["jd_min_before"] == pytest.approx(before)
     assert info["refine"]["jd_min_after"] < info["refine"]["jd_min_before"]
     assert refined.num_frames == plain.num_frames
     default: dict = {}  # a cue without refine= gets DEFAULT_REFINE (1.0); text alone gets none

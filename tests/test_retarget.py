@@ -29,6 +29,8 @@ from anyact_training.retarget import (
 
 from .test_mocap_readers import hdm05_pairs  # noqa: F401  (fixture)
 
+pytestmark = pytest.mark.torch
+
 ROOT = Path(__file__).resolve().parents[1]
 CMU = ROOT / "data" / "raw" / "cmu" / "All_BVH" / "subjects"
 
@@ -94,6 +96,7 @@ def correlations(motion: Motion, take: SourceTake, rig: RigMap) -> dict[str, tup
     return out
 
 
+@pytest.mark.data
 def test_bandai_take_onto_itself_is_the_identity(raw_takes):
     for name in ("dataset-2_walk_normal_001.bvh", "dataset-2_run_active_012.bvh", "dataset-1_kick_normal_001.bvh"):
         path = raw_takes[name]
@@ -176,6 +179,7 @@ def test_hdm05_takes_touch_the_floor(hdm05_pairs):  # noqa: F811
         assert moving and min(moving.values()) > 0.8, (amc.name, moving)
 
 
+@pytest.mark.data
 def test_ground_moves_feet_to_the_floor(raw_takes):
     ref = Motion.load_bvh(raw_takes["dataset-2_walk_normal_001.bvh"])
     assert np.abs(ground(ref).joints() - ref.joints()).max() < 1e-3  # Bandai feet already are on it

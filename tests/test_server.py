@@ -72,7 +72,7 @@ class ServerProcess:
         self.log_path = self.data.parent / f"{self.data.name}-server.log"
         self.known_pids: set[int] = set()
 
-    def start(self, timeout: float = 90.0) -> "ServerProcess":
+    def start(self, timeout: float = 90.0) -> ServerProcess:
         self.data.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, "-m", "anyact_runtime.server", "--port", "0", "--data", str(self.data),
                "--workers", str(self.workers), *self.args]

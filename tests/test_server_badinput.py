@@ -72,7 +72,7 @@ def raw(srv, data: bytes, shutdown: bool = False, chunks=None, timeout: float = 
         while True:
             try:
                 part = s.recv(65536)
-            except (ConnectionResetError, socket.timeout):
+            except (TimeoutError, ConnectionResetError):
                 break
             if not part:
                 break

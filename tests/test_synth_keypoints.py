@@ -21,6 +21,8 @@ from anyact_runtime.motion.skeleton import JOINT_INDEX  # noqa: E402
 from anyact_runtime.testing.synthetic import procedural_figure  # noqa: E402
 from anyact_training import synth_keypoints as sk  # noqa: E402
 
+pytestmark = [pytest.mark.torch, pytest.mark.render]
+
 PROCESSED = Path(__file__).resolve().parents[1] / "data" / "processed"
 GREY = np.full((96, 96, 3), 128, np.uint8)
 
@@ -170,10 +172,11 @@ def test_animal_clip(tmp_path):
     assert out["visible"].sum(axis=1).min() >= 6
 
 
+@pytest.mark.data
 @pytest.mark.skipif(not (PROCESSED / "manifest.json").exists(), reason="data/processed missing (make data)")
 def test_build_dataset_from_processed(tmp_path):
     meta = sk.build_dataset(tmp_path / "a", PROCESSED, n_train=2, n_val=1, seed=3, size=64)
-    meta2 = sk.build_dataset(tmp_path / "b", PROCESSED, n_train=2, n_val=1, seed=3, size=64)
+    sk.build_dataset(tmp_path / "b", PROCESSED, n_train=2, n_val=1, seed=3, size=64)
     assert meta["images"] == 6 and json.loads((tmp_path / "a" / "meta.json").read_text())["files"]
     for name, n in (("human_train", 2), ("human_val", 1), ("animal_train", 2), ("animal_val", 1)):
         a, b = np.load(tmp_path / "a" / f"{name}.npz"), np.load(tmp_path / "b" / f"{name}.npz")

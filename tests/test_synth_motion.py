@@ -14,6 +14,8 @@ from anyact_runtime.geometry.metrics import dominant_frequency
 from anyact_runtime.motion import skeleton as sk
 from anyact_training import synth_motion as sm
 
+pytestmark = pytest.mark.torch
+
 J = sk.JOINT_INDEX
 TOES = (J["Toes_L"], J["Toes_R"])
 FEET = list(sk.FOOT_JOINTS)
@@ -197,7 +199,7 @@ def test_arm_flap_wrists_at_the_requested_frequency(f):
         arm = [J["UpperArm" + n] for n in names]
         yaw = math.radians(take.params["facing_deg"])
         fwd = np.array([math.sin(yaw), 0.0, math.cos(yaw)])
-        assert np.abs(((p[:, sides] - p[:, arm]) @ fwd)).max() < 0.3
+        assert np.abs((p[:, sides] - p[:, arm]) @ fwd).max() < 0.3
 
 
 @pytest.mark.parametrize("direction", ["forward", "backward"])
@@ -253,7 +255,7 @@ def test_sit_reaches_a_seated_hip_height(takes, joints):
 
 
 def test_lie_down_reaches_the_floor(takes, joints):
-    for take, p in zip(takes["lie_down_get_up"], joints["lie_down_get_up"]):
+    for _take, p in zip(takes["lie_down_get_up"], joints["lie_down_get_up"]):
         hips, head = p[:, J["Hips"], 1], p[:, J["Head"], 1]
         assert hips.min() < 0.3 and head.min() < 0.25
         lying = (hips < 0.3) & (head < 0.3)

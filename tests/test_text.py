@@ -128,6 +128,7 @@ def _random_strings(n: int, seed: int = 0) -> list[str]:
     return out
 
 
+@pytest.mark.torch
 def test_tokenizer_matches_hf_tokenizer(hf_tokenizer, prompts):
     from anyact_export.text_encoder import PROMPTS
     texts = _CRAFTED + list(PROMPTS) + _random_strings(200)
@@ -175,6 +176,7 @@ def _shipped_or_package_vocab() -> Path:
 # export parity
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.torch
 def test_fp32_onnx_matches_sentence_transformers(st, fp32_dir, prompts):
     from anyact_export.text_encoder import reference_embeddings
     ref = reference_embeddings(st, prompts)
@@ -188,6 +190,7 @@ def test_fp32_onnx_matches_sentence_transformers(st, fp32_dir, prompts):
     assert card["fp32_onnx_vs_torch_max_abs_diff"] < 1e-4 and card["max_length"] == MAX_LENGTH
 
 
+@pytest.mark.torch
 def test_fp32_graph_has_dynamic_batch_and_length(fp32_dir):
     enc = TextEncoder(fp32_dir)
     shapes = {i.name: i.shape for i in enc.session.get_inputs()}
@@ -200,6 +203,7 @@ def test_fp32_graph_has_dynamic_batch_and_length(fp32_dir):
     assert out.shape == (3, TEXT_DIM) and np.abs(out[1] - single).max() < 1e-5   # padding is masked
 
 
+@pytest.mark.torch
 def test_shipped_graph_close_to_sentence_transformers(st, shipped, prompts):
     from anyact_export.text_encoder import COSINE_BAR, reference_embeddings
     ref = reference_embeddings(st, prompts)

@@ -212,6 +212,7 @@ def test_blending_weights_and_disagreement():
     assert not mask[1, 0]                       # neither track: masked, not interpolated
 
 
+@pytest.mark.data
 def test_render_mocap_take(raw_takes, tmp_path):
     """The synthetic renderer also films a mocap take (ground truth = the pinhole projection)."""
     motion = Motion.load_bvh(raw_takes["dataset-2_walk_normal_001.bvh"]).slice(0, 24)

@@ -11,6 +11,8 @@ from anyact_training.generator import TransformerConfig  # noqa: E402
 from anyact_training.tokenizer import RVQVAE, TokenizerConfig  # noqa: E402
 from anyact_training.train_generator import corrupt  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 
 def tiny_tok():
     return RVQVAE(TokenizerConfig(width=16, code_dim=8, num_quantizers=3, codebook_size=16, res_depth=1))

@@ -16,6 +16,8 @@ torch = pytest.importorskip("torch")
 
 from anyact_export.vfe import export_head, tiny_head  # noqa: E402
 
+pytestmark = pytest.mark.torch
+
 
 @pytest.fixture(scope="module")
 def clip(tmp_path_factory):

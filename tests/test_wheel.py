@@ -231,7 +231,8 @@ def test_installed_package_is_self_contained(installed):
 @pytest.mark.slow
 def test_installed_cli_generates(installed):
     _, _, bin_, _, work, _ = installed
-    _run("cli_generate_s", [str(bin_ / "anyact"), "generate", "--text", "a person walks forward", "-o", "a.bvh", "--quiet"], installed)
+    _run("cli_generate_s", [str(bin_ / "anyact"), "generate", "--text", "a person walks forward", "-o", "a.bvh", "--quiet"],
+         installed)
     text = (work / "a.bvh").read_text()
     assert text.startswith("HIERARCHY") and "MOTION" in text
     assert "usage" in _run("serve_help_s", [str(bin_ / "anyact"), "serve", "--help"], installed).lower()

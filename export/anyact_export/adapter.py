@@ -1,6 +1,7 @@
 """Export the frozen base masked transformer + the 2D local adapter as ONE graph.
 
-    python -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2/best.pt --out models/condition
+    python -m anyact_export.adapter --base models/base/mask_transformer.onnx \
+        --adapter runs/adapter2/best.pt --out models/condition
 
 Graph `mask_transformer_cue.onnx`: (tokens (B,N) int64, text (B,384), drop (B,), lengths (B,)
 int64, cue (B,4N,30) float32 = normalised 2D cue 10x2 + mask 10 per frame, cue_drop (B,)) ->
@@ -66,7 +67,8 @@ def main(argv=None) -> int:
                     help="the frozen base: the shipped graph (recovered exactly) or a runs/mask/best.pt")
     ap.add_argument("--adapter", type=Path, default=Path("runs/adapter2/best.pt"))
     ap.add_argument("--out", type=Path, default=Path("models/condition"))
-    ap.add_argument("--results", type=Path, default=Path("results/condition.json"), help="make eval's numbers, copied into the card")
+    ap.add_argument("--results", type=Path, default=Path("results/condition.json"),
+                    help="make eval's numbers, copied into the card")
     ap.add_argument("--ood-results", type=Path, default=Path("results/condition_ood.json"), help="make eval-ood's numbers")
     args = ap.parse_args(argv)
     base = load_base(args.base)

@@ -84,7 +84,8 @@ def cue_variants(gen: BaseGenerator, vec: np.ndarray, cue_feat: np.ndarray, opts
 
     one = f2m(gen.decode_batch(tokens[:1])[0], FPS)
     t_refine, _ = timed(refine, repeats)
-    return {"refine_s": t_refine, "refine_over_k1_batched": t_refine / med(t[1, False]),"repeats": repeats, "same_tokens_split_vs_batched": same,
+    return {"refine_s": t_refine, "refine_over_k1_batched": t_refine / med(t[1, False]), "repeats": repeats,
+            "same_tokens_split_vs_batched": same,
             "k1_batched_s": med(t[1, False]), "k1_split_s": med(t[1, True]),
             "k4_batched_s": med(t[4, False]), "k4_split_s": med(t[4, True]),
             "split_over_batched_k1": med(t[1, True] / t[1, False]), "split_over_batched_k4": med(t[4, True] / t[4, False]),

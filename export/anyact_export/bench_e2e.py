@@ -60,14 +60,14 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
         track_cue = None
         for name, kw in paths.items():
             try:
-                t_vfe, (cue, _) = _best(lambda: extract_cue(clip.path, kw["keypoints"], path=kw["path"]), repeats)
+                t_vfe, (cue, _) = _best(lambda kw=kw: extract_cue(clip.path, kw["keypoints"], path=kw["path"]), repeats)
             except AnyActError as e:
                 # the head ran on every frame but found no root on this (OpenCV-drawn) figure:
                 # time the head stage alone and generate from the tracked cue
                 from anyact_runtime.vfe.heads import detect_clip
                 from anyact_runtime.vfe.video import iter_frames
                 head = KeypointHead(kw["path"])
-                t_vfe, _ = _best(lambda: detect_clip(head, (f for _, f in iter_frames(clip.path)), fps), repeats)
+                t_vfe, _ = _best(lambda head=head: detect_clip(head, (f for _, f in iter_frames(clip.path)), fps), repeats)
                 res.setdefault("notes", []).append(f"{name}: {str(e).split(':')[1].strip()} (head stage timed "
                                                    f"alone; generation from the tracked cue)")
                 cue, kw = track_cue, {"keypoints": kp, "path": "auto"}
@@ -75,11 +75,13 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
             t_text, vec = _best(lambda: gen.text_vector(text), repeats)
             feat = gen.cue_features(cue)
             opts = SampleOptions()
-            t_loop, tokens = _best(lambda: gen.sample_tokens_cue(vec, feat, np.random.default_rng(0).random, opts), repeats)
-            t_dec, motion = _best(lambda: features_to_motion(gen.decode(tokens), FPS), repeats)
+            t_loop, tokens = _best(lambda vec=vec, feat=feat, opts=opts:
+                                   gen.sample_tokens_cue(vec, feat, np.random.default_rng(0).random, opts), repeats)
+            t_dec, motion = _best(lambda tokens=tokens: features_to_motion(gen.decode(tokens), FPS), repeats)
             out = Path(tmp) / "out.bvh"
-            t_bvh, _ = _best(lambda: motion.save_bvh(out), repeats)
-            t_call, m2 = _best(lambda: generate(text=text, video=clip.path, keypoints=kw["keypoints"], extract=kw["path"]), repeats)
+            t_bvh, _ = _best(lambda motion=motion, out=out: motion.save_bvh(out), repeats)
+            t_call, m2 = _best(lambda kw=kw: generate(text=text, video=clip.path, keypoints=kw["keypoints"],
+                                                      extract=kw["path"]), repeats)
             r = {"video_feature_extraction_s": t_vfe, "text_encoding_s": t_text, "cue_guided_sampling_s": t_loop,
                  "decode_s": t_dec, "bvh_write_s": t_bvh, "sum_of_stages_s": t_vfe + t_text + t_loop + t_dec + t_bvh,
                  "generate_call_s": t_call, "motion_frames": m2.num_frames, "target_s": 5.0}
@@ -97,12 +99,13 @@ def bench(seconds: float = 10.0, fps: float = 30.0, size=(854, 480), repeats: in
         res["preview_ms_per_frame"] = {}
         for backend in ("opencv", "pyrender"):
             try:
-                t, r = _best(lambda: render(m2, Path(tmp) / f"p_{backend}.mp4", backend=backend), 1)
+                t, r = _best(lambda backend=backend: render(m2, Path(tmp) / f"p_{backend}.mp4", backend=backend), 1)
             except Exception as e:  # no GL context here: say so, keep going
                 res["preview_ms_per_frame"][backend] = f"unavailable: {e}"
                 continue
             res["preview_ms_per_frame"][backend] = round(1000 * t / r["frames"], 1)
-            print(f"[preview] {backend}: {1000 * t / r['frames']:.1f} ms per 480x360 frame ({r['frames']} frames, setup included)")
+            print(f"[preview] {backend}: {1000 * t / r['frames']:.1f} ms per 480x360 frame "
+                  f"({r['frames']} frames, setup included)")
     return res
 
 

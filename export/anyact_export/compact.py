@@ -651,7 +651,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-check", action="store_true", help="skip the parity check (not for shipped graphs)")
     ap.add_argument("--retry", action="store_true", help="check again a graph whose card records failed checks")
     ap.add_argument("--storage", choices=STORAGES, action="append",
-                    help="storages to try, in order (default: %s)" % ", ".join(STORAGES))
+                    help=f"storages to try, in order (default: {', '.join(STORAGES)})")
     args = ap.parse_args(argv)
     try:
         for g in args.graphs:

@@ -33,12 +33,14 @@ def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
     for q, book in enumerate(tok.rvq.books):  # the point of the fine-tuning: the codebooks did not move
         # (up to fp16 rounding: the shipped graph may store its weights as fp16, anyact_export.compact)
         if not np.allclose(book.codes.numpy(), old[f"tok.rvq.books.{q}.codes"], rtol=2 ** -10, atol=1e-6):
-            raise SystemExit(f"error: codebook {q} of {tokenizer_ckpt} differs from {graph}'s: the base's tokens would change meaning")
+            raise SystemExit(f"error: codebook {q} of {tokenizer_ckpt} differs from {graph}'s: "
+                             "the base's tokens would change meaning")
     path = out / "decoder.onnx"
     export_decoder_graph(DecoderGraph(tok, old["mean"], old["std"]), tok.c.num_quantizers, path)
     card_path = out / "base.json"
     card = json.loads(card_path.read_text())
-    card.setdefault("graphs", {})[path.name] = {"bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    card.setdefault("graphs", {})[path.name] = {"bytes": path.stat().st_size,
+                                               "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     card["decoder_finetune"] = {
         "command": "make tune-decoder, then python -m anyact_export.decoder",
         "what": "encoder trained against the shipped decoder, then encoder + decoder fine-tuned on the train split plus "

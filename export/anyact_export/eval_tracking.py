@@ -112,7 +112,8 @@ def main(argv=None) -> int:
          "the patch tracker of issue 11 (the default). Every run from the clip's **frame-0 keypoints only** "
          "(`examples/keypoints/<clip>.json`, first keyframe).\n",
          "## Real clips (`../shared/data/videos`)\n",
-         "| clip | joints clicked | method | mean valid share | root valid | root from fallback | cue valid after normalisation | "
+         "| clip | joints clicked | method | mean valid share | root valid | root from fallback | "
+         "cue valid after normalisation | "
          "later keyframes: tracked / annotated, median px, within 0.1 diag | s |",
          "|---|---|---|---|---|---|---|---|---|"]
     for clip, r in res["real"].items():

@@ -64,7 +64,8 @@ def main(argv=None) -> int:
          f"by {OVERLAP_TOKENS} tokens or more, the overlap fixed to the previous window's tokens (masked-token "
          "inpainting), one decoder run over the whole sequence. Seam ratio = mean jerk within 8 frames (0.4 s) of "
          "a seam / mean jerk elsewhere (`anyact_runtime.generation.windows.seam_jerk`); target <= 1.5.\n",
-         "| input | seed | motion s | windows (tokens) | jerk at seam | jerk elsewhere | ratio | s |", "|---|---|---|---|---|---|---|---|"]
+         "| input | seed | motion s | windows (tokens) | jerk at seam | jerk elsewhere | ratio | s |",
+         "|---|---|---|---|---|---|---|---|"]
     for name, r in res.items():
         for row in r["rows"]:
             L.append(f"| {name} | {row['seed']} | {row['seconds']} | {row['windows']} | {row['seam_jerk']} | "

@@ -86,7 +86,8 @@ def export_models(out: Path, tokenizer: RVQVAE, mask: MaskTransformer, residual:
     export_mask_graph(mask, out / "mask_transformer.onnx")
     export_residual_graph(residual, out / "residual_transformer.onnx")
     export_decoder_graph(DecoderGraph(tokenizer, mean, std), c.num_quantizers, out / "decoder.onnx")
-    export_onnx(length, (text,), out / "length_estimator.onnx", ["text"], ["logits"], {"text": {0: "batch"}, "logits": {0: "batch"}})
+    export_onnx(length, (text,), out / "length_estimator.onnx", ["text"], ["logits"],
+                {"text": {0: "batch"}, "logits": {0: "batch"}})
     card = dict(card or {})
     card["config"] = {"num_codes": c.num_codes, "num_quantizers": c.num_quantizers, "max_tokens": c.max_tokens,
                       "downsample": 2 ** tokenizer.c.down_t, "fps": 20.0, "feature_dim": tokenizer.c.feature_dim,

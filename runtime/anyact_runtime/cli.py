@@ -206,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stride", type=int, default=1, help="with --video: use every n-th frame")
     _stretch_args(g)
     g.add_argument("--save-cue", default=None, help="with --video: also write the extracted cue .npz")
-    g.add_argument("--cue", default=None, help="a cue .npz (from `anyact cue` or your own): the motion reenacts it; its length sets the motion's")
+    g.add_argument("--cue", default=None,
+                   help="a cue .npz (from `anyact cue` or your own): the motion reenacts it; its length sets the motion's")
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
     g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue or --video)")
     g.add_argument("--temperature", type=float, default=1.0)

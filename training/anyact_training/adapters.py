@@ -102,9 +102,9 @@ def orthogonality_loss(global_res: list[torch.Tensor], local_res: list[torch.Ten
     n = global_res[0].shape[1] - 1
     w = _valid_tokens(lengths, n)
     per_layer = []
-    for g, l in zip(global_res, local_res):
-        g, l = g[:, 1:], l[:, 1:]
-        cos = (g * l).sum(-1) / (g.norm(dim=-1) * l.norm(dim=-1) + eps)
+    for g, loc in zip(global_res, local_res):
+        g, loc = g[:, 1:], loc[:, 1:]
+        cos = (g * loc).sum(-1) / (g.norm(dim=-1) * loc.norm(dim=-1) + eps)
         per_layer.append((cos.pow(2) * w).sum() / w.sum())
     return torch.stack(per_layer).mean()
 

@@ -63,7 +63,7 @@ leaves the others' draws unchanged.
 from __future__ import annotations
 
 import re
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -5,13 +5,11 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
-
-from anyact_runtime.motion.features import FEATURE_DIM
 
 
 class FeatureSet:

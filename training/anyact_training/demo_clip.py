@@ -35,7 +35,8 @@ def make(out: Path, seconds: float = 5.0, fps: float = 20.0, every: float = 0.5,
     frames = list(range(0, len(kp), max(1, int(round(every * fps)))))
     keyframes = []
     for f in frames:
-        pts = {n: [round(float(x), 1), round(float(y), 1)] for n, (x, y), c in zip(CUE_JOINT_NAMES, joints[f], conf[f]) if c >= 0.5}
+        pts = {n: [round(float(x), 1), round(float(y), 1)]
+               for n, (x, y), c in zip(CUE_JOINT_NAMES, joints[f], conf[f]) if c >= 0.5}
         if pts:
             keyframes.append({"frame": f, "points": pts})
     doc = {"comment": "the true keypoints of the rendered rig on every keyframe (python -m anyact_training.demo_clip)",

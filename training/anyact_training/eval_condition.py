@@ -138,7 +138,7 @@ def main(argv=None) -> int:
             kw = {}
             if key not in ("a", "a_caption"):
                 kw = {"adapter": adapters[key], "cue": feat3d if key == "g" else feat2d, "cue_scale": args.cue_scale}
-            tokens = reference_tokens(base, residual, text, n_tok, lambda s: draws.random(s), **kw)
+            tokens = reference_tokens(base, residual, text, n_tok, draws.random, **kw)
             with torch.no_grad():
                 out = tok.decode(torch.from_numpy(tokens)[None])[0].numpy() * fs.std + fs.mean
             motion = features_to_motion(out)
@@ -162,21 +162,26 @@ def main(argv=None) -> int:
         mean["rhythm_cases"] = len(rhythm[key])
         summary[key] = mean
     a = summary["a"]
-    lines = [f"# Motion condition learning — evaluation\n",
+    prompt_note = ("the take's first caption" if args.prompt == "caption"
+                   else repr(NEUTRAL) + " for every method but (a_caption)")
+    lines = ["# Motion condition learning — evaluation\n",
              f"Command: `python -m anyact_training.eval_condition --takes {args.takes} --seed {args.seed}"
-             f"{' --methods ' + args.methods if args.methods else ''}{' --cue-scale %g' % args.cue_scale if args.cue_scale != 2 else ''}"
-             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}{' --refine %g' % args.refine if args.refine else ''}` "
+             f"{' --methods ' + args.methods if args.methods else ''}"
+             f"{f' --cue-scale {args.cue_scale:g}' if args.cue_scale != 2 else ''}"
+             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}{f' --refine {args.refine:g}' if args.refine else ''}` "
              f"({len(order)} {args.source} test takes, seeded camera, augmentation off, same seed per method; "
-             f"prompt: {'the take' + chr(39) + 's first caption' if args.prompt == 'caption' else repr(NEUTRAL) + ' for every method but (a_caption)'}; "
+             f"prompt: {prompt_note}; "
              f"the frozen base recovered from models/base).\n",
-             "| method | steps | JD-Min | JD-Min / (a) | Jitter | R-Jitter | FSR | R-FSR | FFL | R-FFL | FSD | R-FSD | rhythm within 10% |",
+             "| method | steps | JD-Min | JD-Min / (a) | Jitter | R-Jitter | FSR | R-FSR | FFL | R-FFL | FSD | R-FSD | "
+             "rhythm within 10% |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, s in summary.items():
-        r = lambda m: s[m] / a[m] if a[m] > 0 else float("nan")  # noqa: E731
+        r = lambda m, s=s: s[m] / a[m] if a[m] > 0 else float("nan")  # noqa: E731
         label = ("text-only base, true caption (reference)" if key == "a_caption" else
                  f"{METHODS[key[:-7]][0]} + cue-fit refinement {args.refine:g} (post-process)" if key.endswith("+refine")
                  else METHODS[key][0])
-        lines.append(f"| ({key}) {label} | {trained[key.removesuffix('+refine')]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | {s['jitter']:.2f} | {r('jitter'):.3f} | "
+        lines.append(f"| ({key}) {label} | {trained[key.removesuffix('+refine')]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | "
+                     f"{s['jitter']:.2f} | {r('jitter'):.3f} | "
                      f"{s['fsr']:.4f} | {r('fsr'):.3f} | {s['ffl']:.4f} | {r('ffl'):.3f} | {s['fsd']:.4f} | {r('fsd'):.3f} | "
                      f"{s['rhythm_share']:.2f} ({s['rhythm_cases']}) |")
     if args.prompt == "neutral":

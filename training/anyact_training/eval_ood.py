@@ -48,8 +48,8 @@ import os
 import shlex
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -848,7 +848,8 @@ def render_markdown(store: dict) -> str:
                 hz = f.get("known_hz")
                 hz_s = "-" if not hz else (f"{hz[0]:.2f}" if abs(hz[1] - hz[0]) < 1e-9 else f"{hz[0]:.2f}-{hz[1]:.2f}")
                 lines.append(
-                    f"| {f['part']} | {f['family']} | {f['prompt_kind']}: \"{f['prompt']}\" | {f['cases']} | {f['generations']} | "
+                    f"| {f['part']} | {f['family']} | {f['prompt_kind']}: \"{f['prompt']}\" | {f['cases']} | "
+                    f"{f['generations']} | "
                     f"{f['jd_cue']:.4f} | {f['jd_text']:.4f} | {_f(f['jd_ratio'])} | {_f(f['r_jitter'])} | "
                     f"{_f(f['r_fsr'])} | {f['pen_cue']:.2f} / {f['pen_text']:.2f} | "
                     f"{_share(f['rhythm_cue_hits'], f['rhythm_cue_total'])} | "
@@ -862,7 +863,8 @@ def render_markdown(store: dict) -> str:
         else:
             lines += [f"Content group `{lo['content']}*` ({', '.join(lo['contents'])}), {lo['takes']} Bandai test takes, "
                       f"one seeded camera each (augmentation off); graph `{lo['graph']}`.", "",
-                      "| method | prompt | gens | JD-Min cue | JD-Min text | ratio | R-Jitter | R-FSR | rhythm cue (cue's own Hz) |",
+                      "| method | prompt | gens | JD-Min cue | JD-Min text | ratio | R-Jitter | R-FSR | "
+                      "rhythm cue (cue's own Hz) |",
                       "|---|---|---|---|---|---|---|---|---|"]
             for method, kinds in lo["rows"].items():
                 for kind, f in kinds.items():
@@ -930,13 +932,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m anyact_training.eval_ood", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("results/condition_ood.md"), help="markdown path; the .json goes beside it")
     ap.add_argument("--label", default="current", help="the name of this run's column (default: current)")
-    ap.add_argument("--graph", type=Path, default=None, help="cue graph to evaluate (.onnx or its folder; default: models/condition)")
-    ap.add_argument("--candidates", type=int, default=None, help="best-of-K: passed to generate(candidates=K) if the runtime has it")
+    ap.add_argument("--graph", type=Path, default=None,
+                    help="cue graph to evaluate (.onnx or its folder; default: models/condition)")
+    ap.add_argument("--candidates", type=int, default=None,
+                    help="best-of-K: passed to generate(candidates=K) if the runtime has it")
     ap.add_argument("--cue-scale", type=float, default=None, help="passed to generate(cue_scale=...) (runtime default 2)")
     ap.add_argument("--refine", type=float, default=0.0,
                     help="cue-fit refinement strength in (0, 1] applied after generation (a post-process: give "
                          "the run its own --label); 0: off")
-    ap.add_argument("--parts", default=None, help=f"comma-separated subset of {','.join(PARTS)} (default: all; loco runs only with --graph-loco)")
+    ap.add_argument("--parts", default=None,
+                    help=f"comma-separated subset of {','.join(PARTS)} (default: all; loco runs only with --graph-loco)")
     fam_names = [v[0] for v in HDM05_PROMPTS.values()] + list(AUTHORED)
     ap.add_argument("--families", default=None, help="comma-separated subset of families: " + ", ".join(fam_names))
     ap.add_argument("--hdm05", type=Path, default=Path("data/ood/hdm05"), help="`make ood-data` output")
@@ -946,13 +951,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--seeds", type=int, default=None, help="seeds per case (default 3; --quick 1)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--views", default=None, help=f"authored views (default all: {','.join(VIEWS)}; --quick side)")
-    ap.add_argument("--proportions", default=None, help=f"authored proportions (default all: {','.join(PROPORTIONS)}; --quick human)")
+    ap.add_argument("--proportions", default=None,
+                    help=f"authored proportions (default all: {','.join(PROPORTIONS)}; --quick human)")
     ap.add_argument("--authored-seconds", type=float, default=None, help="authored cue length (default 8; --quick 7)")
     ap.add_argument("--graph-loco", type=Path, default=None, help="leave-content-out cue graph (.onnx or its folder)")
     ap.add_argument("--loco-content", default="wave", help="the content group left out (prefix of the manifest's content names)")
     ap.add_argument("--loco-takes", type=int, default=None, help="test takes of that group (default 12; --quick 2)")
-    ap.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads (default: $ANYACT_THREADS, else the runtime's 2)")
-    ap.add_argument("--quick", action="store_true", help="a small run for tests: 1 seed, 1 take, 1 camera, side view, human proportions")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="onnxruntime intra-op threads (default: $ANYACT_THREADS, else the runtime's 2)")
+    ap.add_argument("--quick", action="store_true",
+                    help="a small run for tests: 1 seed, 1 take, 1 camera, side view, human proportions")
     args = ap.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
 

@@ -94,12 +94,14 @@ def main(argv=None) -> int:
              "Command: `python -m anyact_training.eval_vfe` (`make eval-vfe`); heads run through onnxruntime "
              "as shipped (`models/vfe`).\n",
              "## Held-out synthetic renders (data/vfe/*_val.npz)\n",
-             "| head | PCK@0.1 (visible keypoints) | visible keypoints | in-frame keypoints reported (conf >= 0.3) | out-of-frame keypoints reported |",
+             "| head | PCK@0.1 (visible keypoints) | visible keypoints | in-frame keypoints reported (conf >= 0.3) | "
+             "out-of-frame keypoints reported |",
              "|---|---|---|---|---|"]
     for k, r in syn.items():
         lines.append(f"| {k} | {r['pck@0.1']:.3f} | {r['keypoints']} | {r['detected']:.3f} | {r['false_positive']:.3f} |")
     lines += ["\n## Real clips (../shared/data/videos), reference = by-eye keyframes in examples/keypoints\n",
-              "| clip | annotated frames | human head: PCK@0.1 (reported / annotated) | animal head: PCK@0.1 (reported / annotated) | router | tracking valid share (given joints) |",
+              "| clip | annotated frames | human head: PCK@0.1 (reported / annotated) | "
+              "animal head: PCK@0.1 (reported / annotated) | router | tracking valid share (given joints) |",
               "|---|---|---|---|---|---|"]
     for clip, r in real.items():
         h, a = r["heads"]["human"], r["heads"]["animal"]

@@ -192,7 +192,7 @@ def residual_check(args) -> int:
         idx = tok.encode(torch.from_numpy(x)[None])
         jg = features_to_motion(x * va.std + va.mean).joints()
 
-        def mpjpe(ix):
+        def mpjpe(ix, jg=jg):
             with torch.no_grad():
                 rec = tok.decode(ix)[0].numpy()
             jp = features_to_motion(rec * va.std + va.mean).joints()

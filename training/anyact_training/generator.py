@@ -18,7 +18,6 @@ from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
 NEG = -1e4  # additive attention mask value (not -inf: ONNX- and fp16-safe)
 

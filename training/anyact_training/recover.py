@@ -241,7 +241,8 @@ def residual_transformer_from_onnx(path: Path, c: TransformerConfig | None = Non
     feeds = {"tokens": torch.randint(0, c.num_codes, (b, n, c.num_quantizers), generator=g),
              "q": torch.tensor([1, 3, 5]).clamp(max=c.num_quantizers - 1), "text": torch.randn(b, c.text_dim, generator=g),
              "drop": torch.tensor([1.0, 0.0, 0.0]), "lengths": torch.tensor([n, n - 2, n])}
-    ref = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, {k: v.numpy() for k, v in feeds.items()})[0]
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    ref = sess.run(None, {k: v.numpy() for k, v in feeds.items()})[0]
     with torch.no_grad():
         err = float(np.abs(ref - model(*feeds.values()).numpy()).max())
     if not err <= 1e-4 * max(1.0, float(np.abs(ref).max())):

@@ -99,9 +99,9 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import cv2
 import numpy as np
@@ -252,7 +252,7 @@ class Figure:
     cycle_distance: float = 0.0
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _capsule_template(lat: int = 8, around: int = 12):
     """Unit-sphere coordinates of a trimesh capsule template and which half each vertex is in."""
     import trimesh
@@ -266,7 +266,7 @@ def _capsule_template(lat: int = 8, around: int = 12):
     return s, top, np.asarray(m.faces, dtype=np.uint32)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _sphere_template(subdivisions: int = 2):
     import trimesh
     m = trimesh.creation.icosphere(subdivisions=subdivisions)
@@ -844,8 +844,8 @@ def _kangaroo(p: dict, phase: float, rng: np.random.Generator, rgb) -> tuple:
     axis = np.array([0.0, math.sin(body_pitch), math.cos(body_pitch)])
     rot = _basis(np.array([1.0, 0, 0]), _cross(axis, np.array([1.0, 0, 0])))   # (lat, up, fwd=axis)
     L, br, w = p["body_len"], p["body_r"], p["width"]
-    parts.append(_ellipsoid(hip_c + 0.28 * L * axis + 0.1 * br * rot[:, 1], rot, (br * w * 1.05, br * 1.05, 0.42 * L), rgb, SLOT_SKIN,
-                            coat=True, tag="body", fine=True))
+    parts.append(_ellipsoid(hip_c + 0.28 * L * axis + 0.1 * br * rot[:, 1], rot, (br * w * 1.05, br * 1.05, 0.42 * L), rgb,
+                            SLOT_SKIN, coat=True, tag="body", fine=True))
     parts.append(_ellipsoid(hip_c + 0.78 * L * axis + 0.02 * rot[:, 1], rot, (br * w * 0.7, br * 0.72, 0.25 * L),
                             rgb, SLOT_SKIN, coat=True, tag="body", fine=True))
     # hind legs (in phase)
@@ -982,13 +982,13 @@ def _bird(p: dict, gait: str, phase: float, rng: np.random.Generator, rgb) -> tu
                    spread * np.array([s * 1.0, 0.4 * flap, -0.35]))
         tip = wrist + w2 * d2
         normal = _unit((1 - spread) * np.array([s * 1.0, 0.0, 0.0]) + spread * np.array([0.0, 1.0, 0.0]))
-        for a, b, l, c in ((root, wrist, w1, chord), (wrist, tip, w2, 0.8 * chord)):
+        for a, b, seg_len, c in ((root, wrist, w1, chord), (wrist, tip, w2, 0.8 * chord)):
             seg = _unit(b - a)
             cd = _unit(_cross(normal, seg))
             if np.dot(cd, np.array([0.0, -0.4, -1.0])) < 0:
                 cd = -cd
             r_ = np.stack([seg, _cross(cd, seg), cd], axis=1)   # (along, thickness, chord)
-            parts.append(_ellipsoid(0.5 * (a + b) + 0.35 * c * cd, r_, (0.55 * l, 0.012, 0.55 * c), wing_rgb,
+            parts.append(_ellipsoid(0.5 * (a + b) + 0.35 * c * cd, r_, (0.55 * seg_len, 0.012, 0.55 * c), wing_rgb,
                                     SLOT_SKIN, coat=True, tag="wing"))
         kp[f"{lr}_shoulder"], rad[f"{lr}_shoulder"] = root, 0.025
         kp[f"{lr}_elbow"], rad[f"{lr}_elbow"] = wrist, 0.02

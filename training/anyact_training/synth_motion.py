@@ -297,7 +297,7 @@ class _Spec:
         return len(self.t)
 
     @classmethod
-    def neutral(cls, t: np.ndarray) -> "_Spec":
+    def neutral(cls, t: np.ndarray) -> _Spec:
         f = len(t)
         z3 = np.zeros((f, 3))
         return cls(t=t, root=z3.copy(), pelvis=z3.copy(), spine=z3.copy(), chest=z3.copy(), neck=z3.copy(),

@@ -105,7 +105,7 @@ def load_base(path: Path) -> MaskTransformer:
     return freeze(load_transformer(path, MaskTransformer))
 
 
-def warm_start(bundle: "AdapterBundle", base: MaskTransformer, cue_graph: Path, stage: int) -> None:
+def warm_start(bundle: AdapterBundle, base: MaskTransformer, cue_graph: Path, stage: int) -> None:
     """Initialise the local adapter from the shipped 2D-LA (see the module docstring)."""
     from .recover import cue_adapter_from_onnx
     shipped = cue_adapter_from_onnx(cue_graph, base)
@@ -164,7 +164,8 @@ def main(argv=None) -> int:
         warm_start(bundle, base, args.init_cue, args.stage)
     la3d = None
     if args.stage == 2:
-        s1 = torch.load((args.stage1 or Path("runs") / f"adapter1{s1_suffix}") / "best.pt", map_location="cpu", weights_only=False)
+        s1_dir = args.stage1 or Path("runs") / f"adapter1{s1_suffix}"
+        s1 = torch.load(s1_dir / "best.pt", map_location="cpu", weights_only=False)
         prev = AdapterBundle(base, 1, s1["config"]["ablation"])  # the stage-1 run's own variant
         prev.load_state_dict(s1["model"])
         la3d = freeze(prev.local)

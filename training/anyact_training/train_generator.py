@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +92,8 @@ def main(argv=None) -> int:
     train, val = TokenSet(args.tokens, "train"), TokenSet(args.tokens, "val")
     model = {"mask": MaskTransformer, "residual": ResidualTransformer, "length": LengthEstimator}[args.stage](cfg)
     print(f"{args.stage}: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters", flush=True)
-    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, betas=(0.9, 0.99), weight_decay=1e-5 if args.stage != "length" else 1e-3)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, betas=(0.9, 0.99),
+                            weight_decay=1e-5 if args.stage != "length" else 1e-3)
 
     def losses(tok, lens, text, drop, rng):
         if args.stage == "mask":

@@ -155,11 +155,16 @@ def main(argv=None) -> int:
         loss = l_q + 0.5 * l_c + FROZEN_COMMIT * commit
         return {"loss": loss, "rec_q": l_q.detach(), "rec_cont": l_c.detach(), "commit": commit.detach()}
 
-    config = {"tokenizer": cfg.to_dict(), "frozen_decoder": str(args.frozen_decoder or ""), "args": {k: str(v) for k, v in vars(args).items()}}
+    config = {"tokenizer": cfg.to_dict(), "frozen_decoder": str(args.frozen_decoder or ""),
+              "args": {k: str(v) for k, v in vars(args).items()}}
+    def eval_fn() -> dict:
+        res = evaluate_tokenizer(model, val, args.eval_takes)
+        if synth_val is not None:
+            res["synthetic_val_mpjpe_mm"] = evaluate_tokenizer(model, synth_val)["mpjpe_mm"]
+        return res
+
     final = train_loop(out=args.out, model=model, opt=opt, steps=args.steps, lr=args.lr, warmup=300,
-                       step_fn=step_fn, eval_fn=lambda: {**evaluate_tokenizer(model, val, args.eval_takes),
-                                                        **({"synthetic_val_mpjpe_mm": evaluate_tokenizer(model, synth_val)["mpjpe_mm"]}
-                                                           if synth_val is not None else {})},
+                       step_fn=step_fn, eval_fn=eval_fn,
                        config=config)
     print(json.dumps(final))
     return 0

@@ -147,7 +147,7 @@ class Cue:
         """Seconds from the first to the last frame."""
         return (self.num_frames - 1) / self.fps
 
-    def validate(self) -> "Cue":
+    def validate(self) -> Cue:
         """Check every field and canonicalise them in place; returns ``self``.
 
         Raises :class:`CueError` naming the problem: wrong shape or dtype of ``joints`` /
@@ -205,7 +205,7 @@ class Cue:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "Cue":
+    def load(cls, path: str | Path) -> Cue:
         """Read a cue written by :meth:`save` (round trip is exact).
 
         Raises :class:`CueError` naming the file and the problem: missing file, not an npz

@@ -257,7 +257,7 @@ class BaseGenerator:
         layers = self.default_residual_layers if opts.residual_layers is None else opts.residual_layers
 
         def logits(tokens, q):  # tokens (K, N, Q)
-            r, (n, nq) = 2 * kc, tokens.shape[1:]
+            r, (n, _) = 2 * kc, tokens.shape[1:]
             rows = self.residual.run(None, {
                 "tokens": np.repeat(tokens, 2, axis=0).astype(np.int64), "q": np.full(r, q, np.int64),
                 "text": np.broadcast_to(text_vec, (r, text_vec.shape[0])).astype(np.float32),

@@ -18,7 +18,7 @@ single-sequence loop run with stream k.
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 

@@ -42,8 +42,8 @@ import json
 import re
 import unicodedata
 import warnings
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -52,7 +52,7 @@ from ..resources import model_path
 from ..sessions import session
 
 __all__ = [
-    "TEXT_DIM", "MAX_LENGTH", "DEFAULT_MODEL_DIR", "default_model_dir",
+    "TEXT_DIM", "MAX_LENGTH", "DEFAULT_MODEL_DIR", "default_model_dir",  # noqa: F822 (module __getattr__)
     "TextError", "WordPieceTokenizer", "TextEncoder", "check_prompt",
 ]
 

@@ -23,12 +23,12 @@ Conventions
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Sequence
 
 import numpy as np
 
-from ..cue.cue import CUE_FPS, Cue, CueError
+from ..cue.cue import CUE_FPS, Cue
 from ..motion.skeleton import CUE_JOINT_INDICES, CUE_PARTS, JOINT_INDEX, NUM_JOINTS
 
 __all__ = [
@@ -263,7 +263,7 @@ class CameraParams:
             raise ValueError("follow_smoothing_s must be >= 0, subject_radius and max_fill > 0")
 
     @classmethod
-    def static(cls, **overrides) -> "CameraParams":
+    def static(cls, **overrides) -> CameraParams:
         """The defaults without drift (``overrides`` replace any field)."""
         base = cls(drift_yaw_deg=(0.0, 0.0), drift_pitch_deg=(0.0, 0.0), drift_roll_deg=(0.0, 0.0),
                    drift_distance=(0.0, 0.0))
@@ -411,7 +411,7 @@ class AugmentParams:
             _check_prob(name, getattr(self, name))
 
     @classmethod
-    def none(cls) -> "AugmentParams":
+    def none(cls) -> AugmentParams:
         """No augmentation at all."""
         return cls(torso_scale=(1.0, 1.0), arm_scale=(1.0, 1.0), leg_scale=(1.0, 1.0),
                    rotation_deg=(0.0, 0.0), jitter_sigma=0.0, joint_dropout=0.0,

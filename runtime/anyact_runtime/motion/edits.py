@@ -58,7 +58,8 @@ def spread_arms(m: Motion, degrees: float) -> Motion:
         k = sk.JOINT_INDEX[name]
         parent = sk.PARENTS[k]
         # rotation about the world forward axis = yaw . Rz(angle) . yaw^T (forward of yaw 0 is +z)
-        a = yaw_matrix(theta) @ axis_rotation("Z", np.full(len(theta), sign * np.deg2rad(degrees))) @ np.swapaxes(yaw_matrix(theta), -1, -2)
+        roll = axis_rotation("Z", np.full(len(theta), sign * np.deg2rad(degrees)))
+        a = yaw_matrix(theta) @ roll @ np.swapaxes(yaw_matrix(theta), -1, -2)
         pw = wr[:, parent]
         rot[:, k] = np.swapaxes(pw, -1, -2) @ a @ pw @ m.rotations[:, k]
     return _copy(m, rotations=rot)

@@ -86,7 +86,7 @@ class Motion:
 
     # ---- conversions -------------------------------------------------------------------
     @classmethod
-    def from_bvh_data(cls, data: BvhData, path: str | Path = "<bvh>") -> "Motion":
+    def from_bvh_data(cls, data: BvhData, path: str | Path = "<bvh>") -> Motion:
         """Map any BVH with the canonical joint names onto the canonical skeleton.
 
         Each joint keeps its local rotation; joint_Root's and Hips' transforms are folded into
@@ -119,7 +119,7 @@ class Motion:
         return cls(rot, root, fps)
 
     @classmethod
-    def load_bvh(cls, path: str | Path) -> "Motion":
+    def load_bvh(cls, path: str | Path) -> Motion:
         return cls.from_bvh_data(read_bvh(path), path)
 
     def to_bvh_data(self) -> BvhData:
@@ -139,7 +139,7 @@ class Motion:
         write_bvh(path, self.to_bvh_data())
 
     # ---- time ------------------------------------------------------------------------
-    def resample(self, fps: float) -> "Motion":
+    def resample(self, fps: float) -> Motion:
         """Resample in time: output frame k at k/fps for every k with k/fps <= (F-1)/self.fps.
 
         Rotations are slerped, the root translation interpolated linearly.
@@ -159,7 +159,7 @@ class Motion:
         root = self.root_positions[i0] * (1 - w[:, None]) + self.root_positions[i1] * w[:, None]
         return Motion(rot, root, fps, self.skeleton_offsets)
 
-    def slice(self, start: int, stop: int) -> "Motion":
+    def slice(self, start: int, stop: int) -> Motion:
         return Motion(self.rotations[start:stop], self.root_positions[start:stop], self.fps, self.skeleton_offsets)
 
     def render(self, path, **kwargs):

@@ -26,7 +26,8 @@ def draw_cue_frame(frame: np.ndarray, joints: np.ndarray, mask: np.ndarray) -> n
     r = max(2, int(round(min(frame.shape[:2]) / 120)))
     for a, b in BONES:
         if mask[a] and mask[b]:
-            cv2.line(out, tuple(int(v) for v in joints[a]), tuple(int(v) for v in joints[b]), (230, 230, 230), max(1, r // 2), cv2.LINE_AA)
+            cv2.line(out, tuple(int(v) for v in joints[a]), tuple(int(v) for v in joints[b]), (230, 230, 230),
+                     max(1, r // 2), cv2.LINE_AA)
     for j in range(len(CUE_JOINT_NAMES)):
         if mask[j]:
             cv2.circle(out, tuple(int(v) for v in joints[j]), r, COLOURS[j], -1, cv2.LINE_AA)

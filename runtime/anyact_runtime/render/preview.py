@@ -42,8 +42,8 @@ import math
 import numbers
 import os
 import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -501,7 +501,7 @@ class _PyrenderBody:
         scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=np.full(3, 0.28))
         self.bone_nodes = []
         self.rots: list[np.ndarray | None] = []
-        for (name, a, b, rad, col), length in zip(BONES, lengths):
+        for (_name, a, b, rad, col), length in zip(BONES, lengths):
             linear = [float(v) ** 2.2 for v in col]  # pyrender's shader works in linear light
             mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=linear + [1.0], metallicFactor=0.0,
                                                      roughnessFactor=0.6)
@@ -536,7 +536,7 @@ class _PyrenderBody:
 
     def draw(self, k: int, pts: np.ndarray) -> np.ndarray:
         sc = self.scene
-        for i, (name, a, b, rad, col) in enumerate(BONES):
+        for i, (_name, a, b, _rad, _col) in enumerate(BONES):
             m = np.eye(4)
             if a == b:
                 m[:3, 3] = pts[a]

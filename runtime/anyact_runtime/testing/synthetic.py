@@ -26,9 +26,9 @@ the joint shows one of the joint's own body parts: not hidden by an occluder or 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np

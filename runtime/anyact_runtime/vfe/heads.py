@@ -11,7 +11,8 @@ image; a keypoint hidden by the body is still located, as COCO labels occluded j
 Detection on a frame is two passes: the whole frame letterboxed to S x S finds the character,
 then the square crop around its confident keypoints (enlarged by ``CROP_MARGIN``) is run again
 at full head resolution. Over a clip the crop box follows the character from frame to frame, so
-the whole-frame pass only runs when the crop loses it (fewer than 3 confident keypoints). Peaks are refined to sub-pixel with a quadratic fit of the 3 x 3
+the whole-frame pass only runs when the crop loses it (fewer than 3 confident keypoints). Peaks are
+refined to sub-pixel with a quadratic fit of the 3 x 3
 neighbourhood. Over a clip, positions are smoothed by a One-Euro filter and confidence
 becomes the mask (``threshold``).
 """
@@ -67,9 +68,9 @@ def decode_heatmaps(hm: np.ndarray, stride: float) -> tuple[np.ndarray, np.ndarr
     for i in range(k):
         y, x = ys[i], xs[i]
         if 0 < x < w - 1:
-            l, c, r = hm[i, y, x - 1], hm[i, y, x], hm[i, y, x + 1]
-            den = l - 2 * c + r
-            dx[i] = np.clip(0.5 * (l - r) / den, -0.5, 0.5) if den < 0 else 0.0
+            lo, c, hi = hm[i, y, x - 1], hm[i, y, x], hm[i, y, x + 1]
+            den = lo - 2 * c + hi
+            dx[i] = np.clip(0.5 * (lo - hi) / den, -0.5, 0.5) if den < 0 else 0.0
         if 0 < y < h - 1:
             u, c, d = hm[i, y - 1, x], hm[i, y, x], hm[i, y + 1, x]
             den = u - 2 * c + d
