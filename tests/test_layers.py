@@ -73,11 +73,8 @@ KNOWN_LAYER_EXCEPTIONS = {
 
 # ---- (d) reaching into a private name of another module, as of today: (file, module, name) -------
 KNOWN_PRIVATE = {
-    # the jitter-free orthographic projection behind JD-Min, reused by the OOD evaluation
     # the worker drops the generator's cached default instance after warming it
     ("runtime/anyact_runtime/server/worker.py", "anyact_runtime.generation.generator", "_default"),
-    # the cue augmentation reuses the projection's temporal smoothing
-    ("training/anyact_training/augment.py", "anyact_runtime.geometry.projection", "_gaussian_smooth"),
 }
 
 

@@ -68,7 +68,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from anyact_runtime.cue.cue import CUE_FPS, normalized
-from anyact_runtime.geometry.projection import AugmentParams, CameraParams, _gaussian_smooth, project_cue
+from anyact_runtime.geometry.projection import AugmentParams, CameraParams, project_cue
+from anyact_runtime.geometry.smoothing import gaussian_smooth
 from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.motion.features import facing_angles
 from anyact_runtime.motion.motion import Motion
@@ -237,7 +238,7 @@ def smooth_warp_times(num_frames: int, fps: float, rng: np.random.Generator, str
     n = int(num_frames)
     if n < 3:
         return np.arange(n, dtype=np.float64)
-    z = _gaussian_smooth(rng.standard_normal((n - 1, 1)), SMOOTH_WARP_SIGMA_S * fps)[:, 0]
+    z = gaussian_smooth(rng.standard_normal((n - 1, 1)), SMOOTH_WARP_SIGMA_S * fps)[:, 0]
     z = z - z.mean()
     lo, hi = SMOOTH_WARP_RATE
     top, bottom = float(z.max()), float(-z.min())

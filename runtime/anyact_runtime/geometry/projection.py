@@ -30,6 +30,7 @@ import numpy as np
 
 from ..cue.cue import CUE_FPS, Cue
 from ..motion.skeleton import CUE_JOINT_INDICES, CUE_PARTS, JOINT_INDEX, NUM_JOINTS
+from .smoothing import gaussian_smooth
 
 __all__ = [
     "MIN_DEPTH", "DEFAULT_SIZE", "Camera", "project", "in_image", "look_at_camera",
@@ -275,17 +276,6 @@ class CameraParams:
         return float(2.0 * np.pi * self.drift_freq_hz[1] * amps)
 
 
-def _gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian filter along axis 0 of ``x`` ``(F, D)``, ``sigma`` in frames, edge padding."""
-    if sigma < 0.5 or x.shape[0] < 2:
-        return x.copy()
-    r = int(np.ceil(3.0 * sigma))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    k /= k.sum()
-    padded = np.pad(x, ((r, r), (0, 0)), mode="edge")
-    return np.stack([np.convolve(padded[:, d], k, mode="valid") for d in range(x.shape[1])], axis=1)
-
-
 def random_camera(rng: np.random.Generator, target: np.ndarray, params: CameraParams = CameraParams(),
                   *, fps: float = CUE_FPS, subject_radius: float | None = None) -> Camera:
     """A seeded random camera filming a subject moving along ``target`` ``(F, 3)`` (metres, e.g.
@@ -332,7 +322,7 @@ def random_camera(rng: np.random.Generator, target: np.ndarray, params: CameraPa
     k = p.max_fill * (min(width, height) / 2.0) / focal  # tan of the usable half-angle
     sin_half = k / np.sqrt(1.0 + k * k)  # a sphere of radius r at distance d fits iff r <= d * sin_half
     center = target.mean(axis=0)
-    smooth = _gaussian_smooth(target, p.follow_smoothing_s * fps)
+    smooth = gaussian_smooth(target, p.follow_smoothing_s * fps)
     lag_static = float(np.linalg.norm(center - target, axis=-1).max())
     lag_follow = float(np.linalg.norm(smooth - target, axis=-1).max())
     need = (radius + lag_follow) / sin_half

@@ -49,6 +49,7 @@ import cv2
 import numpy as np
 
 from ..errors import AnyActError
+from ..geometry.smoothing import gaussian_smooth
 from ..motion import skeleton as sk
 
 __all__ = ["PreviewError", "render", "SUFFIXES", "BACKENDS"]
@@ -154,26 +155,6 @@ def sample_points(points: np.ndarray, motion_fps: float, times: np.ndarray) -> n
     return points[i0] * (1 - w) + points[i1] * w
 
 
-def _gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
-    """Smooth along axis 0 with a Gaussian of ``sigma`` samples.
-
-    The ends are padded by point reflection (``2 x[0] - x[i]``), so a steady drift is followed
-    exactly up to the last frame (no lag at the ends)."""
-    if sigma < 0.5 or len(x) < 2:
-        return x.copy()
-    r = int(math.ceil(3 * sigma))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    k /= k.sum()
-    idx = np.arange(1, r + 1)
-    left = 2 * x[0] - x[np.minimum(idx, len(x) - 1)][::-1]
-    right = 2 * x[-1] - x[np.maximum(len(x) - 1 - idx, 0)]
-    pad = np.concatenate([left, x, right])
-    out = np.empty_like(x)
-    for c in range(x.shape[1]):
-        out[:, c] = np.convolve(pad[:, c], k, mode="valid")
-    return out
-
-
 class FollowCamera:
     """A perspective camera with a fixed orientation whose position follows the smoothed root.
 
@@ -188,7 +169,7 @@ class FollowCamera:
         self.aspect = w / h
         self.focal = (h / 2) / math.tan(YFOV / 2)
         hips = points[:, _J["Hips"]]
-        track = _gaussian_smooth(hips[:, [0, 2]], SMOOTH_SECONDS * fps)
+        track = gaussian_smooth(hips[:, [0, 2]], SMOOTH_SECONDS * fps, ends="extrapolate")
         top = float(np.percentile(points[..., 1].max(axis=1), 90)) + 0.1
         target_y = float(np.clip(0.5 * top, 0.5, 1.2))
         self.targets = np.stack([track[:, 0], np.full(len(track), target_y), track[:, 1]], axis=1)
