@@ -282,3 +282,21 @@ def test_normalize_local_3d():
     assert normalize_local_3d(j3)[1].all()
     with pytest.raises(CueError, match="shape"):
         normalize_local_3d(np.zeros((15, 10, 2)), mask)
+
+
+def test_condition_layout_matches_the_shipped_models():
+    # the channel sizes and the token stride are defined once (anyact_runtime.cue.layout); the
+    # shipped base card and cue graph must agree with them
+    import json
+
+    from anyact_runtime.cue.layout import CONDITION_DIMS, LOCAL2D_DIM, LOCAL3D_DIM, TOKEN_STRIDE, condition_rows
+    from anyact_runtime.resources import models_dir
+    from anyact_runtime.sessions import session
+
+    assert (LOCAL2D_DIM, LOCAL3D_DIM, CONDITION_DIMS["global"]) == (30, 40, 5)
+    card = json.loads((models_dir() / "base" / "base.json").read_text())
+    assert card["config"]["downsample"] == TOKEN_STRIDE
+    cue_input = {i.name: i.shape for i in session(models_dir() / "condition" / "mask_transformer_cue.onnx").get_inputs()}["cue"]
+    assert cue_input[-1] == LOCAL2D_DIM
+    rows = condition_rows(np.ones((3, 10, 2), np.float32), np.zeros((3, 10), bool))
+    assert rows.shape == (3, LOCAL2D_DIM) and (rows[:, :20] == 1).all() and (rows[:, 20:] == 0).all()

@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
+from anyact_runtime.cue.layout import LOCAL2D_DIM, TOKEN_STRIDE
 from anyact_training.adapters import Adapter, adapted_logits
 
 from .generator import export_onnx
@@ -42,7 +43,7 @@ def export_cue_module(module: nn.Module, path: Path) -> None:
     b, n = 3, 7
     args = (torch.randint(0, c.num_codes, (b, n), generator=g), torch.randn(b, c.text_dim, generator=g),
             torch.tensor([1.0, 0.0, 0.0]), torch.full((b,), n, dtype=torch.long),
-            torch.randn(b, 4 * n, 30, generator=g), torch.tensor([1.0, 1.0, 0.0]))
+            torch.randn(b, TOKEN_STRIDE * n, LOCAL2D_DIM, generator=g), torch.tensor([1.0, 1.0, 0.0]))
     bn = {0: "batch", 1: "tokens"}
     export_onnx(module, args, path, ["tokens", "text", "drop", "lengths", "cue", "cue_drop"], ["logits"],
                 {"tokens": bn, "text": {0: "batch"}, "drop": {0: "batch"}, "lengths": {0: "batch"},

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from anyact_runtime.cue.cue import normalize_local_3d
+from anyact_runtime.cue.layout import NUM_CUE_JOINTS, TOKEN_STRIDE, condition_rows, whole_tokens
 from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to_motion, motion_to_features
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
@@ -44,8 +45,8 @@ MIN_FRAMES = 8
 def conditions(joints: np.ndarray, rng: np.random.Generator, views: int, cue_augment: bool):
     """(local3d (F, 40), global (F, 5), local2d (views, F, 30)) for (F, 22, 3) joints at 20 fps."""
     f = len(joints)
-    l3, m3 = normalize_local_3d(joints[:, list(CUE_JOINT_INDICES)], np.ones((f, 10), bool))
-    local3d = np.concatenate([l3.reshape(f, 30), m3.astype(np.float32)], axis=1).astype(np.float32)
+    l3, m3 = normalize_local_3d(joints[:, list(CUE_JOINT_INDICES)], np.ones((f, NUM_CUE_JOINTS), bool))
+    local3d = condition_rows(l3, m3).astype(np.float32)
     yaw = facing_angles(joints)
     root = joints[:, HIPS]
     glob = np.stack([root[:, 0], root[:, 2], root[:, 1], np.sin(yaw), np.cos(yaw)], axis=1).astype(np.float32)
@@ -107,7 +108,7 @@ def build(processed: Path, encoder: Path, out: Path, copies: int = 2, views: int
                     variants.append((f"{name}#aug{k}", m2, bool(applied["mirror"]), tag))
             for vname, m, mirrored, tag in variants:
                 feats = motion_to_features(m).astype(np.float32)
-                feats = feats[: len(feats) // 4 * 4]
+                feats = feats[: whole_tokens(len(feats))]
                 if len(feats) < MIN_FRAMES or not np.isfinite(feats).all():
                     log(f"skipped {vname}: {len(feats)} frames" + ("" if np.isfinite(feats).all() else ", non-finite"))
                     continue
@@ -132,7 +133,7 @@ def build(processed: Path, encoder: Path, out: Path, copies: int = 2, views: int
     np.savez(out / "captions.npz", captions=np.array(caps), vectors=embed_texts(caps))
     for split, rows in per_split.items():
         lengths = np.array([len(r["tokens"]) for r in rows], np.int64)
-        flen = 4 * lengths
+        flen = TOKEN_STRIDE * lengths
         np.savez(out / f"{split}.npz", tokens=np.concatenate([r["tokens"] for r in rows]),
                  lengths=lengths, starts=np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64),
                  fstarts=np.concatenate([[0], np.cumsum(flen)[:-1]]).astype(np.int64),

@@ -19,9 +19,11 @@ import copy
 import torch
 import torch.nn as nn
 
+from anyact_runtime.cue.layout import CONDITION_DIMS
+
 from .generator import MaskTransformer, key_bias
 
-COND_DIMS = {"local3d": 10 * 3 + 10, "local2d": 10 * 2 + 10, "global": 5}
+COND_DIMS = CONDITION_DIMS  # the layout of anyact_runtime.cue.layout
 
 
 class ConditionEncoder(nn.Module):

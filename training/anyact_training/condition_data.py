@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from anyact_runtime.cue.cue import normalize_local_3d, normalized
+from anyact_runtime.cue.layout import LOCAL2D_DIM, NUM_CUE_JOINTS, condition_rows
 from anyact_runtime.geometry.projection import AugmentParams, CameraParams, project_cue
 from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to_motion
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
@@ -29,17 +30,16 @@ def take_conditions(features: np.ndarray, rng: np.random.Generator, views: int,
     joints = features_to_motion(features, FPS).joints()
     f = len(joints)
     sparse = joints[:, list(CUE_JOINT_INDICES)]
-    l3, m3 = normalize_local_3d(sparse, np.ones((f, 10), bool))
-    local3d = np.concatenate([l3.reshape(f, 30), m3.astype(np.float32)], axis=1)
+    l3, m3 = normalize_local_3d(sparse, np.ones((f, NUM_CUE_JOINTS), bool))
+    local3d = condition_rows(l3, m3)
     yaw = facing_angles(joints)
     root = joints[:, HIPS]
     glob = np.stack([root[:, 0], root[:, 2], root[:, 1], np.sin(yaw), np.cos(yaw)], axis=1).astype(np.float32)
-    local2d = np.zeros((views, f, 30), np.float32)
+    local2d = np.zeros((views, f, LOCAL2D_DIM), np.float32)
     for k in range(views):
         cue = project_cue(joints, FPS, rng, camera_params=camera, augment=augment)
         j2, m2 = normalized(cue)
-        local2d[k, :, :20] = j2.reshape(f, 20)
-        local2d[k, :, 20:] = m2
+        local2d[k] = condition_rows(j2, m2)
     return local3d, glob, local2d
 
 

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from anyact_runtime.cue.cue import normalize_local_3d, normalized
+from anyact_runtime.cue.layout import NUM_CUE_JOINTS, TOKEN_STRIDE, condition_rows
 from anyact_runtime.generation.refine import refine_to_cue
 from anyact_runtime.geometry.metrics import JD_VIEWS, compute_metrics, dominant_frequency
 from anyact_runtime.geometry.projection import AugmentParams, orthographic_view_project, project_cue
@@ -120,15 +121,15 @@ def main(argv=None) -> int:
     for count, i in enumerate(order):
         name = fs.names[i]
         info = fs.info[name]
-        n_tok = min(len(fs.take(i)) // 4, base.c.max_tokens)
-        frames = 4 * n_tok
+        n_tok = min(len(fs.take(i)) // TOKEN_STRIDE, base.c.max_tokens)
+        frames = TOKEN_STRIDE * n_tok
         gt = features_to_motion((fs.take(i) * fs.std + fs.mean)[:frames])
         gj = gt.joints()
         cue = project_cue(gj, FPS, np.random.default_rng([args.seed, count]), augment=AugmentParams.none())
         cj, cm = normalized(cue)
-        feat2d = np.concatenate([cj.reshape(frames, -1), cm.astype(np.float32)], axis=1)
-        l3, m3 = normalize_local_3d(gj[:, list(CUE_JOINT_INDICES)], np.ones((frames, 10), bool))
-        feat3d = np.concatenate([l3.reshape(frames, 30), m3.astype(np.float32)], axis=1).astype(np.float32)
+        feat2d = condition_rows(cj, cm)
+        l3, m3 = normalize_local_3d(gj[:, list(CUE_JOINT_INDICES)], np.ones((frames, NUM_CUE_JOINTS), bool))
+        feat3d = condition_rows(l3, m3).astype(np.float32)
         caption = info["captions"][0]
         periodic = any(info["content"].startswith(p) for p in PERIODIC)
         cue_f = dominant_frequency(cj.reshape(frames, -1), FPS) if periodic and frames >= 2 * FPS / 0.3 else None

@@ -55,6 +55,7 @@ import numpy as np
 
 from anyact_runtime import sessions
 from anyact_runtime.cue.cue import Cue, normalized
+from anyact_runtime.cue.layout import whole_tokens
 from anyact_runtime.errors import AnyActError
 from anyact_runtime.geometry.metrics import JD_VIEWS, compute_metrics, dominant_frequency
 from anyact_runtime.geometry.projection import AugmentParams, CameraParams, orthographic_view_project, project_cue
@@ -571,7 +572,7 @@ def evaluate_cue(gen: Generator, cue: Cue, prompt: str, seeds: list[int], known_
     """Per seed: the cue-guided and the text-only motion (same prompt, same length, same seed)
     against the cue; one record per seed (see :func:`family_stats`)."""
     cj, cm = normalized(cue)
-    frames = (len(cj) // 4) * 4  # the generator crops the cue to whole tokens
+    frames = whole_tokens(len(cj))  # the generator crops the cue to whole tokens
     cj, cm = cj[:frames], cm[:frames]
     periodic = known_hz is not None and frames >= 2 * FPS / MIN_RHYTHM_HZ
     out = []
@@ -654,7 +655,7 @@ def run_hdm05(gen: Generator, takes: list[dict], args, log) -> tuple[list[dict],
             if abs(motion.fps - FPS) > 1e-6:
                 motion = motion.resample(FPS)
             joints = motion.joints()[: int(MAX_SECONDS * FPS)]
-            joints = joints[: (len(joints) // 4) * 4]
+            joints = joints[: whole_tokens(len(joints))]
             if len(joints) < 8:
                 log(f"  skip {take['name']}: {len(joints)} frames")
                 continue
@@ -722,10 +723,10 @@ def run_loco(gen: Generator, args, log) -> dict:
                 i = index[take["file"]]
                 feats = d["features"][d["starts"][i]: d["starts"][i] + d["lengths"][i]]
                 joints = features_to_motion(feats).joints()[: int(MAX_SECONDS * FPS)]
-                joints = joints[: (len(joints) // 4) * 4]
+                joints = joints[: whole_tokens(len(joints))]
                 cue = project_cue(joints, FPS, np.random.default_rng([args.seed, 2, k]), augment=AugmentParams.none())
                 cj, cm = normalized(cue)
-                frames = (len(cj) // 4) * 4
+                frames = whole_tokens(len(cj))
                 known = None
                 if frames >= 2 * FPS / MIN_RHYTHM_HZ:  # periodic content: the cue's own frequency
                     known = dominant_frequency(cj[:frames].reshape(frames, -1), FPS)

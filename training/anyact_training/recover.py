@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from anyact_runtime.cue.layout import LOCAL2D_DIM, TOKEN_STRIDE
 from anyact_runtime.errors import AnyActError
 
 from .generator import MaskTransformer, TransformerConfig
@@ -215,7 +216,7 @@ def check_parity(path: Path, fn, kind: str, c, tol: float = 1e-4) -> float:
         feeds = {"tokens": torch.randint(0, c.num_codes, (b, n), generator=g), "text": torch.randn(b, c.text_dim, generator=g),
                  "drop": torch.tensor([1.0, 0.0, 0.0]), "lengths": torch.tensor([n, n - 2, n])}
         if kind == "cue":
-            feeds["cue"] = torch.randn(b, 4 * n, 30, generator=g)
+            feeds["cue"] = torch.randn(b, TOKEN_STRIDE * n, LOCAL2D_DIM, generator=g)
             feeds["cue_drop"] = torch.tensor([1.0, 1.0, 0.0])
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     ref = sess.run(None, {k: v.numpy() for k, v in feeds.items()})[0]

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from anyact_runtime.cue.layout import whole_tokens
+
 from .common import FeatureSet
 from .tokenizer import RVQVAE, TokenizerConfig
 
@@ -54,7 +56,7 @@ def build(processed: Path, tokenizer: Path, out: Path) -> None:
         with torch.no_grad():
             for i in range(len(fs)):
                 x = fs.take(i)
-                x = x[: len(x) // 4 * 4]
+                x = x[: whole_tokens(len(x))]
                 idx = model.encode(torch.from_numpy(x)[None])[0].numpy().astype(np.int16)
                 toks.append(idx)
                 lengths.append(len(idx))

@@ -26,6 +26,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from anyact_runtime.cue.layout import GLOBAL_DIM, LOCAL2D_DIM, LOCAL3D_DIM, TOKEN_STRIDE
+
 from .adapters import Adapter, adapted_logits, alignment_loss, freeze, orthogonality_loss
 from .augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
 from .common import train_loop
@@ -49,7 +51,7 @@ class ConditionSet(TokenSet):
             self.sources = list(c["sources"])
         else:
             c = np.load(condition / f"{split}.npz")
-            if list(c["names"]) != self.names or not np.array_equal(c["lengths"] // 4, self.lengths):
+            if list(c["names"]) != self.names or not np.array_equal(c["lengths"] // TOKEN_STRIDE, self.lengths):
                 raise SystemExit(f"{condition / (split + '.npz')} and {tokens / (split + '.npz')} come from different "
                                  f"`make data` builds: rebuild both (make tokens condition-data)")
             self.fstarts = c["starts"]
@@ -77,19 +79,20 @@ class ConditionSet(TokenSet):
         lens = np.minimum(self.lengths[takes], max_tokens)
         n = int(lens.max())
         tok = np.full((len(takes), n), pad_id, np.int64)
-        l3 = np.zeros((len(takes), 4 * n, 40), np.float32)
-        gl = np.zeros((len(takes), 4 * n, 5), np.float32)
-        l2 = np.zeros((len(takes), 4 * n, 30), np.float32)
+        s = TOKEN_STRIDE
+        l3 = np.zeros((len(takes), s * n, LOCAL3D_DIM), np.float32)
+        gl = np.zeros((len(takes), s * n, GLOBAL_DIM), np.float32)
+        l2 = np.zeros((len(takes), s * n, LOCAL2D_DIM), np.float32)
         views = rng.integers(0, self.local2d.shape[0], size=len(takes))
         for b, (t, ln) in enumerate(zip(takes, lens)):
             off = int(rng.integers(0, self.lengths[t] - ln + 1))
             tok[b, :ln] = self.tokens[self.starts[t] + off:self.starts[t] + off + ln, 0]
-            f0 = self.fstarts[t] + 4 * off
-            l3[b, :4 * ln] = self.local3d[f0:f0 + 4 * ln]
-            g = self.glob[f0:f0 + 4 * ln].copy()
+            f0 = self.fstarts[t] + s * off
+            l3[b, :s * ln] = self.local3d[f0:f0 + s * ln]
+            g = self.glob[f0:f0 + s * ln].copy()
             g[:, :2] -= g[:1, :2]  # the window's own start
-            gl[b, :4 * ln] = g
-            l2[b, :4 * ln] = self.local2d[views[b], f0:f0 + 4 * ln]
+            gl[b, :s * ln] = g
+            l2[b, :s * ln] = self.local2d[views[b], f0:f0 + s * ln]
         caps = self.caption_ids[takes, rng.integers(0, self.caption_ids.shape[1], size=len(takes))]
         text = torch.from_numpy(self.text[caps])
         drop = torch.from_numpy((rng.random(len(takes)) < 0.1).astype(np.float32))

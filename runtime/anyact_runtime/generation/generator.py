@@ -324,6 +324,7 @@ class BaseGenerator:
     def cue_features(self, cue) -> np.ndarray:
         """A Cue -> the model's (4N, 30) input: normalised at 20 fps, cropped to whole tokens."""
         from ..cue.cue import normalized
+        from ..cue.layout import condition_rows
         joints, mask = normalized(cue)
         m = len(joints)
         if m / FPS > self.max_total_seconds + 1e-9:
@@ -333,8 +334,7 @@ class BaseGenerator:
         n = m // self.downsample
         if n < 1:
             raise AnyActError(f"the cue is too short: {m} frames at {FPS:g} fps, at least {self.downsample} needed")
-        feat = np.concatenate([joints.reshape(m, -1), mask.astype(np.float32)], axis=1)
-        return feat[: n * self.downsample]
+        return condition_rows(joints, mask)[: n * self.downsample]
 
     def generate(self, text: str | bytes | None, seconds: float | None = None, seed: int = 0,
                  opts: SampleOptions | None = None, cue=None, info: dict | None = None) -> Motion:
