@@ -23,6 +23,7 @@ from anyact_runtime.motion.motion import Motion  # noqa: E402
 from anyact_runtime.motion.rotations import axis_rotation  # noqa: E402
 from anyact_training import adapter_data, augment, tokens  # noqa: E402
 from anyact_training.common import save_checkpoint  # noqa: E402
+from anyact_training.errors import TrainingError  # noqa: E402
 
 pytestmark = pytest.mark.torch
 
@@ -220,7 +221,7 @@ def test_captions(built):
 
 def test_encoder_without_frozen_decoder_is_refused(setup, tmp_path):
     ckpt = setup["root"] / "plain" / "best.pt"
-    with pytest.raises(SystemExit, match=r"not an encoder trained against the shipped decoder.*--frozen-decoder") as e:
+    with pytest.raises(TrainingError, match=r"not an encoder trained against the shipped decoder.*--frozen-decoder") as e:
         adapter_data.build(setup["processed"], ckpt, tmp_path / "out", copies=1, views=VIEWS, synthetic=0)
     assert str(e.value).startswith(f"error: {ckpt} ")  # names the checkpoint
     assert not list((tmp_path / "out").glob("*.npz"))

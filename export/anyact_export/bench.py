@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -122,7 +123,8 @@ def main(argv=None) -> int:
     opts = SampleOptions()
     if args.cue_variants_only:
         if gen.cue is None:
-            raise SystemExit(f"no cue adapter in {gen.cue_dir} (run `make export-condition`)")
+            print(f"no cue adapter in {gen.cue_dir} (run `make export-condition`)", file=sys.stderr)
+            return 1
         v = cue_variants(gen, gen.text_vector("a person walks forward and waves the right hand"), _bench_cue(n), opts,
                          args.repeats)
         print_cue_variants(v, args.seconds)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from anyact_training.errors import TrainingError, run_main
 from anyact_training.recover import graph_weights
 from anyact_training.tokens import load_tokenizer
 
@@ -27,13 +28,13 @@ def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
     st = torch.load(tokenizer_ckpt, map_location="cpu", weights_only=False)
     graph = st["config"].get("frozen_decoder")
     if not graph:
-        raise SystemExit(f"error: {tokenizer_ckpt} was not trained against a shipped decoder (--frozen-decoder)")
+        raise TrainingError(f"error: {tokenizer_ckpt} was not trained against a shipped decoder (--frozen-decoder)")
     old = graph_weights(Path(graph))
     tok = load_tokenizer(tokenizer_ckpt)
     for q, book in enumerate(tok.rvq.books):  # the point of the fine-tuning: the codebooks did not move
         # (up to fp16 rounding: the shipped graph may store its weights as fp16, anyact_export.compact)
         if not np.allclose(book.codes.numpy(), old[f"tok.rvq.books.{q}.codes"], rtol=2 ** -10, atol=1e-6):
-            raise SystemExit(f"error: codebook {q} of {tokenizer_ckpt} differs from {graph}'s: "
+            raise TrainingError(f"error: codebook {q} of {tokenizer_ckpt} differs from {graph}'s: "
                              "the base's tokens would change meaning")
     path = out / "decoder.onnx"
     export_decoder_graph(DecoderGraph(tok, old["mean"], old["std"]), tok.c.num_quantizers, path)
@@ -60,4 +61,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

@@ -35,6 +35,7 @@ from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
 from . import augment
+from .errors import TrainingError, run_main
 from .recover import graph_weights
 from .tokens import embed_texts, load_tokenizer
 
@@ -85,7 +86,7 @@ def build(processed: Path, encoder: Path, out: Path, copies: int = 2, views: int
     st = torch.load(encoder, map_location="cpu", weights_only=False)
     graph = st["config"].get("frozen_decoder")
     if not graph:
-        raise SystemExit(f"error: {encoder} is not an encoder trained against the shipped decoder "
+        raise TrainingError(f"error: {encoder} is not an encoder trained against the shipped decoder "
                          f"(train_tokenizer --frozen-decoder): its tokens would not be the base's")
     inits = graph_weights(Path(graph))
     mean, std = inits["mean"], inits["std"]
@@ -165,4 +166,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

@@ -49,6 +49,7 @@ from anyact_runtime.motion.features import FEATURE_DIM, FPS, motion_to_features
 from anyact_runtime.motion.motion import Motion
 
 from .captions import CONTENT, STYLE, captions, cmu_captions
+from .errors import TrainingError, run_main
 
 ARCHIVES = ("bandai-namco-research-motiondataset-1.tar.xz", "bandai-namco-research-motiondataset-2.tar.xz")
 BANDAI_DIR = "dataset"                       # the Bandai archives' top folder inside data/raw
@@ -123,7 +124,7 @@ def take_from_motion(file: str, motion: Motion, *, source: str, dataset: str, co
 def unpack_archive(archive: Path, dest: Path, stamp: Path, log=print) -> None:
     """Extract `archive` into `dest` unless `stamp` records the archive's sha256 already."""
     if not archive.exists():
-        raise SystemExit(f"error: archive {archive} is missing")
+        raise TrainingError(f"error: archive {archive} is missing")
     digest = hashlib.sha256(archive.read_bytes()).hexdigest()
     if stamp.exists() and stamp.read_text().strip() == digest:
         return
@@ -138,12 +139,12 @@ def unpack(shared: Path, raw: Path, log=print) -> list[Path]:
     """Unpack the Bandai archives into `raw`; the Bandai BVH files."""
     src = shared / "data" / "mocap" / "bandai-namco"
     if not src.is_dir():
-        raise SystemExit(f"error: {src} not found: `make data` needs the shared mocap archives beside the project")
+        raise TrainingError(f"error: {src} not found: `make data` needs the shared mocap archives beside the project")
     raw.mkdir(parents=True, exist_ok=True)
     for name in ARCHIVES:
         unpack_archive(src / name, raw, raw / (name + ".unpacked"), log)
     if not (raw / BANDAI_DIR).is_dir():
-        raise SystemExit(f"error: the Bandai archives did not unpack into {raw / BANDAI_DIR}")
+        raise TrainingError(f"error: the Bandai archives did not unpack into {raw / BANDAI_DIR}")
     return sorted((raw / BANDAI_DIR).rglob("*.bvh"))
 
 
@@ -203,12 +204,12 @@ def collect_cmu(shared: Path, raw: Path, log=print) -> list[tuple[str, str, str]
     """Unpack the CMU archive into raw/cmu; items (bvh path, cmu-index.csv, output folder)."""
     src = shared / "data" / "mocap" / "cmu-subjects-1-7"
     if not src.is_dir():
-        raise SystemExit(f"error: {src} not found: `make data` needs the shared mocap archives beside the project")
+        raise TrainingError(f"error: {src} not found: `make data` needs the shared mocap archives beside the project")
     dest = raw / CMU_DIR
     unpack_archive(src / CMU_ARCHIVE, dest, raw / (CMU_ARCHIVE + ".unpacked"), log)
     index = dest / "cmu-index.csv"
     if not index.exists():
-        raise SystemExit(f"error: {index} missing from {CMU_ARCHIVE}")
+        raise TrainingError(f"error: {index} missing from {CMU_ARCHIVE}")
     out = raw / CMU_RETARGETED
     out.mkdir(parents=True, exist_ok=True)
     return [(str(p), str(index), str(out)) for p in sorted((dest / "All_BVH").rglob("*.bvh"))]
@@ -331,11 +332,11 @@ def build(files: list[Path] | dict[str, list], out: Path, seed: int = 0, workers
         else:
             takes.append(take)
     if not takes:
-        raise SystemExit(f"error: none of the {len(jobs)} files could be used")
+        raise TrainingError(f"error: none of the {len(jobs)} files could be used")
     names = [t.file for t in takes]
     dup = sorted({n for n in names if names.count(n) > 1}) if len(set(names)) != len(names) else []
     if dup:
-        raise SystemExit(f"error: take names used twice: {dup[:5]}")
+        raise TrainingError(f"error: take names used twice: {dup[:5]}")
     split: dict[str, str] = {}
     for name in items:
         mine = [t for t in takes if t.source == name]
@@ -402,4 +403,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

@@ -32,6 +32,7 @@ from anyact_runtime.motion.features import FPS
 from anyact_runtime.motion.motion import Motion
 
 from .data import unpack_archive
+from .errors import TrainingError, run_main
 from .mocap_readers import HDM05_FPS, longest_clean_run, read_asf, read_asf_amc
 from .retarget import ASF31_RIG, retarget
 
@@ -57,7 +58,7 @@ def convert(raw: Path, log=print) -> tuple[list[dict], list[dict]]:
     skeletons: dict[Path, object] = {}
     amcs = sorted(raw.rglob("*.amc"))
     if not amcs:
-        raise SystemExit(f"error: no .amc file under {raw}")
+        raise TrainingError(f"error: no .amc file under {raw}")
     for amc in amcs:
         try:
             name, cls, actor, fps = parse_name(amc)
@@ -147,7 +148,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     src = args.shared / "data" / "mocap" / "hdm05-cuts"
     if not src.is_dir():
-        raise SystemExit(f"error: {src} not found: `make ood-data` needs the shared HDM05 archive beside the project")
+        raise TrainingError(f"error: {src} not found: `make ood-data` needs the shared HDM05 archive beside the project")
     raw = args.out / "raw"
     raw.mkdir(parents=True, exist_ok=True)
     unpack_archive(src / ARCHIVE, raw / "hdm05", raw / (ARCHIVE + ".unpacked"))
@@ -161,4 +162,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

@@ -23,6 +23,7 @@ import torch
 
 from anyact_runtime.motion.features import FPS, features_to_motion, motion_to_features
 
+from .errors import TrainingError, run_main
 from .recover import graph_weights
 from .tokens import load_tokenizer
 
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
         st = torch.load(ckpt, map_location="cpu", weights_only=False)
         graph = st["config"].get("frozen_decoder")
         if not graph:
-            raise SystemExit(f"error: {ckpt} was not trained against the shipped codebooks (--frozen-decoder)")
+            raise TrainingError(f"error: {ckpt} was not trained against the shipped codebooks (--frozen-decoder)")
         ini = graph_weights(Path(graph))
         tok = load_tokenizer(ckpt)
         cols[str(ckpt)] = {k: np.mean([mpjpe(tok, ini["mean"], ini["std"], f) for f in v], axis=0).tolist()
@@ -106,4 +107,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

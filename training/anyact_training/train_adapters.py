@@ -31,6 +31,7 @@ from anyact_runtime.cue.layout import GLOBAL_DIM, LOCAL2D_DIM, LOCAL3D_DIM, TOKE
 from .adapters import Adapter, adapted_logits, alignment_loss, freeze, orthogonality_loss
 from .augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
 from .common import train_loop
+from .errors import TrainingError, run_main
 from .generator import MaskTransformer, load_transformer
 from .train_generator import TokenSet, corrupt
 
@@ -52,7 +53,7 @@ class ConditionSet(TokenSet):
         else:
             c = np.load(condition / f"{split}.npz")
             if list(c["names"]) != self.names or not np.array_equal(c["lengths"] // TOKEN_STRIDE, self.lengths):
-                raise SystemExit(f"{condition / (split + '.npz')} and {tokens / (split + '.npz')} come from different "
+                raise TrainingError(f"{condition / (split + '.npz')} and {tokens / (split + '.npz')} come from different "
                                  f"`make data` builds: rebuild both (make tokens condition-data)")
             self.fstarts = c["starts"]
             self.sources = ["bandai"] * len(self.names)
@@ -70,7 +71,7 @@ class ConditionSet(TokenSet):
         originals = [i for i in self.pool if "#aug" not in self.names[i]]
         keep = [i for i in originals if content is None or f"_{content}" not in self.names[i]]
         if content is not None and len(keep) == len(originals):
-            raise SystemExit(f"--exclude-content {content!r}: no take name contains '_{content}'")
+            raise TrainingError(f"--exclude-content {content!r}: no take name contains '_{content}'")
         self.pool = np.asarray(keep, np.int64)
         return len(keep)
 
@@ -239,4 +240,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

@@ -26,6 +26,7 @@ from anyact_runtime.cue.keypoint_sets import FLIP_PAIRS, KEYPOINT_SETS
 from anyact_runtime.vfe.heads import decode_heatmaps
 
 from .common import train_loop
+from .errors import TrainingError, run_main
 from .keypoint_head import HeadConfig, KeypointNet, gaussian_targets, heatmap_loss
 
 NEG_SHARE = 0.25
@@ -34,7 +35,7 @@ NEG_SHARE = 0.25
 def load_split(root: Path, kind: str, split: str) -> dict:
     path = root / f"{kind}_{split}.npz"
     if not path.exists():
-        raise SystemExit(f"{path} missing: run `python -m anyact_training.synth_keypoints` (make vfe-data)")
+        raise TrainingError(f"{path} missing: run `python -m anyact_training.synth_keypoints` (make vfe-data)")
     z = np.load(path)
     return {"images": z["images"], "keypoints": z["keypoints"].astype(np.float32), "visible": z["visible"].astype(bool),
             "in_frame": z["in_frame"].astype(bool)}
@@ -186,4 +187,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))
