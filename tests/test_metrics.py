@@ -11,6 +11,7 @@ import pytest
 
 from anyact_runtime.cue.cue import normalize_cue_array
 from anyact_runtime.geometry import metrics as M
+from anyact_runtime.geometry import views as V
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 
 FPS = 20.0
@@ -53,7 +54,7 @@ def moving_motion(seed: int, frames: int = 40) -> np.ndarray:
 
 def cue_from(joints22: np.ndarray, yaw: float, pitch: float) -> tuple[np.ndarray, np.ndarray]:
     """A normalised 2D cue made by viewing a motion with the metric's own projection."""
-    proj = M._ortho_project(joints22[:, list(CUE_JOINT_INDICES)], yaw, pitch)
+    proj = V.orthographic_view_project(joints22[:, list(CUE_JOINT_INDICES)], yaw, pitch)
     return normalize_cue_array(proj, np.ones(proj.shape[:2], dtype=bool))
 
 
@@ -71,28 +72,28 @@ def test_view_set_layout():
     np.testing.assert_allclose(pitches, [-10.0, 5.0, 20.0, 35.0, 50.0])
     # yaw-major, deterministic
     np.testing.assert_allclose(np.degrees(v[7]), [18.0, 20.0])
-    np.testing.assert_array_equal(M._fixed_views(100), v)
+    np.testing.assert_array_equal(V.fixed_views(100), v)
     with pytest.raises(ValueError, match="100"):
-        M._fixed_views(50)
+        V.fixed_views(50)
 
 
 def test_projection_conventions():
     pts = np.array([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])  # +x (left), up, front
-    front = M._ortho_project(pts, 0.0, 0.0)[0]
+    front = V.orthographic_view_project(pts, 0.0, 0.0)[0]
     # camera on +z sees the front: the character's left (+x) is image right; up is image -y
     np.testing.assert_allclose(front, [[1, 0], [0, -1], [0, 0]], atol=1e-12)
-    side = M._ortho_project(pts, np.pi / 2, 0.0)[0]
+    side = V.orthographic_view_project(pts, np.pi / 2, 0.0)[0]
     # camera on +x (the character's left side): the character's front (+z) is image left
     np.testing.assert_allclose(side, [[0, 0], [0, -1], [-1, 0]], atol=1e-12)
     p = np.radians(30.0)
-    above = M._ortho_project(pts, 0.0, p)[0]
+    above = V.orthographic_view_project(pts, 0.0, p)[0]
     # looking down: up shrinks by cos(p); the near (front) point moves down the image by sin(p)
     np.testing.assert_allclose(above, [[1, 0], [0, -np.cos(p)], [0, np.sin(p)]], atol=1e-12)
     # the batched projection agrees with the single-view one
     motion = moving_motion(3, 7)
-    batched = M._ortho_project_views(motion, M.JD_VIEWS[[0, 13, 99]])
+    batched = V.orthographic_project_views(motion, M.JD_VIEWS[[0, 13, 99]])
     for k, (yaw, pitch) in enumerate(M.JD_VIEWS[[0, 13, 99]]):
-        np.testing.assert_allclose(batched[k], M._ortho_project(motion, yaw, pitch), atol=1e-12)
+        np.testing.assert_allclose(batched[k], V.orthographic_view_project(motion, yaw, pitch), atol=1e-12)
 
 
 # ------------------------------------------------------------------------------------------
@@ -281,7 +282,7 @@ def test_jd_ignores_masked_joints_and_accepts_raw_pixel_cues():
     motion = moving_motion(5)
     sparse = motion[:, list(CUE_JOINT_INDICES)]
     yaw, pitch = M.JD_VIEWS[55]
-    pixels = M._ortho_project(sparse, yaw, pitch) * 400.0 + [320.0, 240.0]  # raw pixel-like cue
+    pixels = V.orthographic_view_project(sparse, yaw, pitch) * 400.0 + [320.0, 240.0]  # raw pixel-like cue
     mask = np.ones(pixels.shape[:2], dtype=bool)
     assert M.jd(sparse, pixels, mask, yaw, pitch) < 1e-5
     # garbage at masked joints (even NaN) does not matter: both sides are scaled over the

@@ -15,15 +15,13 @@ from anyact_runtime.geometry.projection import (
     Camera,
     CameraParams,
     augment_cue_2d,
-    fixed_views,
     in_image,
     look_at_camera,
-    orthographic_view_project,
     project,
     project_cue,
     random_camera,
-    view_rotation,
 )
+from anyact_runtime.geometry.views import fixed_views, orthographic_view_project, view_rotation
 from anyact_runtime.motion import skeleton as sk
 
 FPS = 20.0

@@ -6,8 +6,8 @@ import pytest
 from anyact_runtime.cue.cue import Cue, normalize_cue_array
 from anyact_runtime.errors import AnyActError
 from anyact_runtime.generation.refine import refine_to_cue
-from anyact_runtime.geometry.metrics import JD_VIEWS, jd_min, jitter
-from anyact_runtime.geometry.projection import orthographic_view_project
+from anyact_runtime.geometry.metrics import jd_min, jitter
+from anyact_runtime.geometry.views import JD_VIEWS, orthographic_view_project
 from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.motion.motion import Motion
 from anyact_runtime.motion.rotations import axis_rotation

@@ -28,8 +28,9 @@ import torch
 from anyact_runtime.cue.cue import normalize_local_3d, normalized
 from anyact_runtime.cue.layout import NUM_CUE_JOINTS, TOKEN_STRIDE, condition_rows
 from anyact_runtime.generation.refine import refine_to_cue
-from anyact_runtime.geometry.metrics import JD_VIEWS, compute_metrics, dominant_frequency
-from anyact_runtime.geometry.projection import AugmentParams, orthographic_view_project, project_cue
+from anyact_runtime.geometry.metrics import compute_metrics, dominant_frequency
+from anyact_runtime.geometry.projection import AugmentParams, project_cue
+from anyact_runtime.geometry.views import JD_VIEWS, orthographic_view_project
 from anyact_runtime.motion.features import FPS, features_to_motion
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 

@@ -57,8 +57,9 @@ from anyact_runtime import sessions
 from anyact_runtime.cue.cue import Cue, normalized
 from anyact_runtime.cue.layout import whole_tokens
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.geometry.metrics import JD_VIEWS, compute_metrics, dominant_frequency
-from anyact_runtime.geometry.projection import AugmentParams, CameraParams, orthographic_view_project, project_cue
+from anyact_runtime.geometry.metrics import compute_metrics, dominant_frequency
+from anyact_runtime.geometry.projection import AugmentParams, CameraParams, project_cue
+from anyact_runtime.geometry.views import JD_VIEWS, orthographic_view_project
 from anyact_runtime.motion.features import FPS, features_to_motion
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 

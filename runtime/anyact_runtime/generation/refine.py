@@ -10,7 +10,7 @@ runs with ``--refine``), beside the learned result.
 Method (numpy, per frame, on the motion's rotations, so bone lengths are kept exactly):
 
 1. **Best view.** The motion's 10 cue joints are compared with the cue in the 100 JD-Min views
-   (:data:`anyact_runtime.geometry.metrics.JD_VIEWS`); the best view's image axes (right, down) and the
+   (:data:`anyact_runtime.geometry.views.JD_VIEWS`); the best view's image axes (right, down) and the
    motion's normalisation scale in that view turn the normalised cue back into metres.
 2. **Targets.** Each valid cue joint's 2D error in that view, times ``strength``, smoothed over time
    (a Gaussian of ``smooth`` frames, weighted by the cue mask so missing joints pull nothing), moves
@@ -46,7 +46,8 @@ import numpy as np
 
 from ..cue.cue import normalize_cue_array
 from ..errors import AnyActError
-from ..geometry.metrics import JD_VIEWS, jd_per_view, view_axes
+from ..geometry.metrics import jd_per_view, view_axes
+from ..geometry.views import JD_VIEWS
 from ..motion import skeleton as sk
 from ..motion.features import foot_contacts
 from ..motion.motion import Motion, forward_kinematics, local_rotations

@@ -19,17 +19,10 @@ Metrics
 
 Views and projection
 --------------------
-A view is ``(yaw, pitch)`` in radians. The camera sits on the unit direction
-``d = (sin(yaw) cos(pitch), sin(pitch), cos(yaw) cos(pitch))`` from the subject and looks back
-along ``-d``: ``yaw = 0, pitch = 0`` is a camera on the +z side looking towards -z, i.e. seeing
-the character's front; positive yaw turns the camera counter-clockwise seen from above (about
-+y, so ``yaw = pi/2`` puts it on the +x side, the character's left); positive pitch raises the
-camera so that it looks *down* at the subject. The projection is orthographic onto the image
-axes ``right = (cos(yaw), 0, -sin(yaw))`` and ``down = -up`` with
-``up = (-sin(yaw) sin(pitch), cos(pitch), -cos(yaw) sin(pitch))``: image x grows to the right and
-image y grows **downwards** (world up maps to image up, i.e. to smaller y), like pixel
-coordinates. Depth is discarded; translation and scale do not matter because both sides of JD
-are normalised by :func:`anyact_runtime.cue.cue.normalize_cue_array`.
+The fixed view set :data:`JD_VIEWS` and the orthographic projection are those of
+:mod:`anyact_runtime.geometry.views` (its docstring states the camera convention). Translation and
+scale do not matter because both sides of JD are normalised by
+:func:`anyact_runtime.cue.cue.normalize_cue_array`.
 """
 from __future__ import annotations
 
@@ -39,13 +32,12 @@ import numpy as np
 
 from ..cue.cue import normalize_cue_array
 from ..motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES, JOINT_INDEX, NUM_JOINTS
+from .views import JD_VIEWS, camera_axes, orthographic_project_views, orthographic_view_project
 
 NUM_CUE_JOINTS = len(CUE_JOINT_NAMES)
 
 __all__ = [
     "JD_VIEWS",
-    "JD_YAWS_DEG",
-    "JD_PITCHES_DEG",
     "FOOT_PAIRS",
     "jd",
     "jd_min",
@@ -62,60 +54,7 @@ __all__ = [
 # View set
 # --------------------------------------------------------------------------------------------
 
-#: The 5 pitches of the JD-Min view set, degrees (positive = camera above, looking down).
-JD_PITCHES_DEG: tuple[float, ...] = (-10.0, 5.0, 20.0, 35.0, 50.0)
-_NUM_JD_YAWS = 20
-#: The 20 yaws of the JD-Min view set, degrees: 0, 18, ..., 342 (evenly over the full circle).
-JD_YAWS_DEG: tuple[float, ...] = tuple(360.0 * k / _NUM_JD_YAWS for k in range(_NUM_JD_YAWS))
-
-
-def _fixed_views(n: int = 100) -> np.ndarray:
-    """The fixed, deterministic JD-Min view set as an ``(n, 2)`` float64 array of (yaw, pitch), radians.
-
-    Only ``n = 100`` is defined: 20 yaws ``360 * k / 20`` degrees (k = 0..19) times the 5
-    pitches -10, 5, 20, 35, 50 degrees, yaw-major — view ``i`` has yaw index ``i // 5`` and pitch
-    index ``i % 5``. (Yaws are in [0, 2 pi); pitches in [-10, 50] degrees.)
-    """
-    if n != _NUM_JD_YAWS * len(JD_PITCHES_DEG):
-        raise ValueError(f"the JD-Min view set has exactly {_NUM_JD_YAWS * len(JD_PITCHES_DEG)} views, got n={n}")
-    yaw = np.radians(np.asarray(JD_YAWS_DEG, dtype=np.float64))
-    pitch = np.radians(np.asarray(JD_PITCHES_DEG, dtype=np.float64))
-    yy, pp = np.meshgrid(yaw, pitch, indexing="ij")
-    return np.stack([yy.ravel(), pp.ravel()], axis=-1)
-
-
-#: The 100 JD-Min views, ``(100, 2)`` radians (yaw, pitch); see :func:`_fixed_views`. Read-only.
-JD_VIEWS: np.ndarray = _fixed_views(100)
-JD_VIEWS.setflags(write=False)
-
-
-def _camera_axes(yaw: np.ndarray, pitch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Image-x (right) and image-y (down) world axes for views; each ``(..., 3)``."""
-    yaw = np.asarray(yaw, dtype=np.float64)
-    pitch = np.asarray(pitch, dtype=np.float64)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    zero = np.zeros_like(yaw + pitch)
-    right = np.stack([cy + zero, zero, -sy + zero], axis=-1)
-    down = np.stack([sy * sp, -cp + zero, cy * sp], axis=-1)  # = -up
-    return right, down
-
-
-def _ortho_project(points: np.ndarray, yaw: float, pitch: float) -> np.ndarray:
-    """Orthographic view projection: ``(F, J, 3)`` world points -> ``(F, J, 2)`` image (x right, y down).
-
-    See the module docstring for the camera convention. Units are kept (metres in, metres out).
-    """
-    points = np.asarray(points, dtype=np.float64)
-    right, down = _camera_axes(np.float64(yaw), np.float64(pitch))
-    return np.stack([points @ right, points @ down], axis=-1)
-
-
-def _ortho_project_views(points: np.ndarray, views: np.ndarray) -> np.ndarray:
-    """:func:`_ortho_project` for many views at once: ``(F, J, 3)``, ``(V, 2)`` -> ``(V, F, J, 2)``."""
-    right, down = _camera_axes(views[:, 0], views[:, 1])  # (V, 3) each
-    axes = np.stack([right, down], axis=-1)  # (V, 3, 2)
-    return np.einsum("fjc,vcd->vfjd", points, axes)
+# the view set and the orthographic projection: anyact_runtime.geometry.views
 
 
 # --------------------------------------------------------------------------------------------
@@ -238,7 +177,7 @@ def jd(
     cue, valid = _check_cue(cue_joints, cue_mask, pts.shape[0])
     yaw = _check_angle(yaw, "yaw")
     pitch = _check_angle(pitch, "pitch")
-    proj = _ortho_project(pts, yaw, pitch)
+    proj = orthographic_view_project(pts, yaw, pitch)
     gen, _ = normalize_cue_array(proj, valid)
     dist = np.linalg.norm(gen.astype(np.float64) - cue, axis=-1)[:, 1:]
     return float(dist[valid[:, 1:]].mean())
@@ -262,7 +201,7 @@ def _jd_all_views(sparse3d: np.ndarray, cue: np.ndarray, valid: np.ndarray, view
     the projection is degenerate (all joints on the root) gets ``inf``.
     """
     local = sparse3d - sparse3d[:, :1]  # root anchoring, (F, 10, 3)
-    proj = _ortho_project_views(local, views)  # (V, F, 10, 2)
+    proj = orthographic_project_views(local, views)  # (V, F, 10, 2)
     norms = np.linalg.norm(proj[:, :, 1:], axis=-1)  # (V, F, 9)
     w = valid[None, :, 1:]
     scale = (norms * w).sum(axis=(1, 2)) / w.sum()  # (V,) over the cue's valid joints
@@ -286,7 +225,7 @@ def jd_per_view(sparse3d: np.ndarray, cue_joints: np.ndarray, cue_mask: np.ndarr
 def view_axes(yaw: float, pitch: float) -> tuple[np.ndarray, np.ndarray]:
     """The world directions ``(3,)`` of image x (right) and image y (down) of view (yaw, pitch),
     radians, in the convention of the module docstring."""
-    return _camera_axes(np.float64(_check_angle(yaw, "yaw")), np.float64(_check_angle(pitch, "pitch")))
+    return camera_axes(np.float64(_check_angle(yaw, "yaw")), np.float64(_check_angle(pitch, "pitch")))
 
 
 def jd_min(

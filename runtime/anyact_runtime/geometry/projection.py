@@ -35,7 +35,7 @@ from .smoothing import gaussian_smooth
 __all__ = [
     "MIN_DEPTH", "DEFAULT_SIZE", "Camera", "project", "in_image", "look_at_camera",
     "CameraParams", "random_camera", "AugmentParams", "augment_cue_2d", "project_cue",
-    "LIMB_BASE_JOINTS", "ROOT_JOINT", "FIXED_VIEW_PITCHES_DEG", "fixed_views", "view_rotation", "orthographic_view_project",
+    "LIMB_BASE_JOINTS", "ROOT_JOINT",
 ]
 
 MIN_DEPTH = 1e-6          # metres; a point with depth <= MIN_DEPTH is behind the camera
@@ -503,45 +503,3 @@ def project_cue(joints22: np.ndarray, fps: float, rng: np.random.Generator,
     joints, mask = augment_cue_2d(cue_uv, bases, visible, rng, augment, fps)
     cue = Cue(joints=joints.astype(np.float32), mask=mask, fps=float(fps), size=camera.size)
     return (cue, camera) if return_camera else cue
-
-
-# ----------------------------------------------------------------------------------------------
-# Fixed views of the JD-Min metric
-# ----------------------------------------------------------------------------------------------
-
-FIXED_VIEW_PITCHES_DEG: tuple[float, ...] = (-10.0, 5.0, 20.0, 35.0, 50.0)
-
-
-def fixed_views(n: int = 100) -> np.ndarray:
-    """The fixed, deterministic viewing directions of the JD-Min metric, ``(n, 2)`` of
-    ``(yaw, pitch)`` radians: ``n // 5`` yaws evenly spaced over the full circle starting at 0
-    (18 degrees apart for n = 100) times the 5 pitches -10, 5, 20, 35, 50 degrees; row ``i`` is
-    ``(yaws[i // 5], pitches[i % 5])``. ``n`` must be a positive multiple of 5."""
-    n_pitch = len(FIXED_VIEW_PITCHES_DEG)
-    if n <= 0 or n % n_pitch:
-        raise ValueError(f"n must be a positive multiple of {n_pitch}, got {n}")
-    yaws = np.arange(n // n_pitch) * (2.0 * np.pi / (n // n_pitch))
-    pitches = np.deg2rad(np.array(FIXED_VIEW_PITCHES_DEG))
-    return np.stack([np.repeat(yaws, n_pitch), np.tile(pitches, n // n_pitch)], axis=1)
-
-
-def view_rotation(yaw: float, pitch: float) -> np.ndarray:
-    """World -> camera rotation ``(3, 3)`` of a camera looking at the world origin from direction
-    ``yaw`` (about the vertical axis, 0 = from +z, i.e. the front of a character at rest) and
-    pitched down by ``pitch`` (camera raised above the subject), without roll."""
-    return _look_at_rotation(-_eye_direction(yaw, pitch)[None], 0.0)[0]
-
-
-def orthographic_view_project(points: np.ndarray, yaw: float, pitch: float) -> np.ndarray:
-    """Orthographic projection of ``points`` ``(F, J, 3)`` for the view ``(yaw, pitch)``:
-    image-like ``(F, J, 2)`` (x right, y down, in the points' units; the viewing axis through
-    the world origin maps to 0).
-
-    JD-Min uses an orthographic camera on purpose: the cue is root-anchored and
-    scale-normalised (:func:`~anyact_runtime.cue.cue.normalize_cue_array`), which removes the
-    camera distance and focal length entirely, so only the viewing direction matters (up to
-    perspective effects, which the orthographic model leaves out)."""
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.shape[-1] != 3:
-        raise ValueError(f"points must have shape (F, J, 3), got {pts.shape}")
-    return (pts @ view_rotation(yaw, pitch).T)[..., :2]
