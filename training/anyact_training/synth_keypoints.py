@@ -107,6 +107,7 @@ import cv2
 import numpy as np
 
 from anyact_runtime.cue.keypoint_sets import AP10K, COCO17
+from anyact_runtime.motion.rotations import axis_angle_matrix, cross3, frame_from_lateral_up, frame_from_z, unit_vector
 from anyact_runtime.motion.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 from anyact_runtime.render.preview import memoize_programs
 
@@ -126,48 +127,10 @@ SLOT_SKIN, SLOT_CLOTH, SLOT_HARD, SLOT_OCCLUDER = 0, 1, 2, 3
 
 
 # ----------------------------------------------------------------------------------------------
-# small geometry helpers
+# small geometry helpers (the rotation helpers are anyact_runtime.motion.rotations')
 # ----------------------------------------------------------------------------------------------
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return v / max(float(np.linalg.norm(v)), 1e-12)
-
-
-def _cross(a, b) -> np.ndarray:
-    """Cross product of two 3-vectors (much cheaper than np.cross for single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]], dtype=np.float64)
-
-
-def _rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix about ``axis`` by ``angle`` (right hand)."""
-    k = _unit(axis)
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx
-
-
-def _rot_x(a: float) -> np.ndarray:
-    return _rot_axis(np.array([1.0, 0, 0]), a)
-
-
-def _rot_y(a: float) -> np.ndarray:
-    return _rot_axis(np.array([0, 1.0, 0]), a)
-
-
-def _frame_z(d: np.ndarray) -> np.ndarray:
-    """A rotation whose third column is the unit vector ``d``."""
-    z = _unit(d)
-    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
-    x = _unit(_cross(helper, z))
-    return np.stack([x, _cross(z, x), z], axis=1)
-
-
-def _basis(lat: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """Rotation with columns (lateral, up, forward) from an approximate lateral and up direction:
-    up is kept, lateral is orthogonalised, forward = lateral x up (+z when lateral = +x, up = +y)."""
-    up = _unit(up)
-    lat = _unit(lat - np.dot(lat, up) * up)
-    return np.stack([lat, up, _cross(lat, up)], axis=1)
+_X, _Y = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])  # axes of the x / y turns
 
 
 def _dir(yaw: float, pitch: float) -> np.ndarray:
@@ -184,7 +147,7 @@ def _two_bone(root: np.ndarray, target: np.ndarray, l1: float, l2: float, bend: 
     d = min(max(d, abs(l1 - l2) + 1e-3), (l1 + l2) * 0.9995)
     cos_a = (l1 * l1 + d * d - l2 * l2) / (2 * l1 * d)
     a = math.acos(max(-1.0, min(1.0, cos_a)))
-    b = _unit(bend - np.dot(bend, u) * u)
+    b = unit_vector(bend - np.dot(bend, u) * u)
     mid = root + l1 * (math.cos(a) * u + math.sin(a) * b)
     return mid, root + d * u
 
@@ -279,7 +242,7 @@ def _part_geometry(p: Part) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if p.kind == "capsule":
         s, top, faces = _capsule_template(10, 14) if p.fine else _capsule_template()
         d = p.b - p.a
-        rot = _frame_z(d) if np.linalg.norm(d) > 1e-9 else np.eye(3)
+        rot = frame_from_z(d) if np.linalg.norm(d) > 1e-9 else np.eye(3)
         n = s @ rot.T
         v = np.where(top[:, None], p.b + p.rb * n, p.a + p.ra * n)
         return v, n, faces
@@ -395,7 +358,7 @@ def _make_pattern(rng: np.random.Generator, kinds: tuple[str, ...], scale: float
                 d = np.sqrt(((pts[:, None, :] - cen[None]) ** 2).sum(-1)).min(1)
                 m = 1.0 - _smoothstep((d - 0.7 * rad) / (0.3 * rad + 1e-6))
             elif kind == "stripes":
-                axis = _unit(np.array([r.normal(0, 0.3), r.normal(0, 0.3), 1.0]))
+                axis = unit_vector(np.array([r.normal(0, 0.3), r.normal(0, 0.3), 1.0]))
                 wl = scale * r.uniform(0.06, 0.14)
                 wob = 0.8 * np.sin(pts @ (r.normal(size=3) * 6.0 / scale))
                 m = _smoothstep((np.sin(2 * np.pi * (pts @ axis) / wl + wob) - 0.2) * 2.5)
@@ -452,9 +415,9 @@ def human_figure(joints22: np.ndarray, rng: np.random.Generator) -> Figure:
     # torso frames
     lat_s = J["UpperArm_L"] - J["UpperArm_R"]
     lat_h = J["UpperLeg_L"] - J["UpperLeg_R"]
-    chest_r = _basis(lat_s, J["Neck"] - J["Chest"])
-    abd_r = _basis(lat_s + lat_h, J["Chest"] - J["Spine"])
-    pel_r = _basis(lat_h, J["Spine"] - J["Hips"])
+    chest_r = frame_from_lateral_up(lat_s, J["Neck"] - J["Chest"])
+    abd_r = frame_from_lateral_up(lat_s + lat_h, J["Chest"] - J["Spine"])
+    pel_r = frame_from_lateral_up(lat_h, J["Spine"] - J["Hips"])
     half_s = 0.5 * np.linalg.norm(lat_s)
     half_h = 0.5 * np.linalg.norm(lat_h)
     g = tw * sc
@@ -472,21 +435,21 @@ def human_figure(joints22: np.ndarray, rng: np.random.Generator) -> Figure:
         cap(ua, la, 0.052, 0.045, top, SLOT_CLOTH, coat=True, tag="top")
         fore = top if long_sleeves and not bare_chest else skin
         cap(la, ha, 0.042, 0.034, fore, SLOT_CLOTH if fore is top else SLOT_SKIN, coat=fore is top, tag="top")
-        d = _unit(ha - la)
+        d = unit_vector(ha - la)
         cap(ha, ha + 0.075 * sc * d, 0.036, 0.031, skin, SLOT_SKIN)
         # legs
         ul, ll, ft, to = J[f"UpperLeg_{s}"], J[f"LowerLeg_{s}"], J[f"Foot_{s}"], J[f"Toes_{s}"]
         cap(ul, ll, 0.08, 0.058, bottom, SLOT_CLOTH, coat=True, tag="bottom")
         shin = bottom if long_pants else skin
         cap(ll, ft, 0.055, 0.043, shin, SLOT_CLOTH if long_pants else SLOT_SKIN, coat=long_pants, tag="bottom")
-        fd = _unit(to - ft)
-        heel = ft + 0.072 * sc * _unit(ft - ll) - 0.01 * sc * fd
+        fd = unit_vector(to - ft)
+        heel = ft + 0.072 * sc * unit_vector(ft - ll) - 0.01 * sc * fd
         cap(heel, to + 0.04 * sc * fd, 0.042, 0.036, shoes, SLOT_HARD)
     # neck and head
-    up_h = _unit(J["Head"] - J["Neck"])
-    hb = _basis(lat_s, up_h)
+    up_h = unit_vector(J["Head"] - J["Neck"])
+    hb = frame_from_lateral_up(lat_s, up_h)
     yaw_j, pitch_j = rng.normal(0, 0.25), rng.normal(0, 0.15)
-    hb = _rot_axis(hb[:, 1], yaw_j) @ _rot_axis(hb[:, 0], -pitch_j) @ hb
+    hb = axis_angle_matrix(hb[:, 1], yaw_j) @ axis_angle_matrix(hb[:, 0], -pitch_j) @ hb
     lat, up, fwd = hb[:, 0], hb[:, 1], hb[:, 2]
     k = sc * hs
     centre = J["Head"] + 0.11 * k * up + 0.025 * k * fwd
@@ -652,7 +615,7 @@ def _head_parts(parts, kp, rad, p, rgb, neck0, neck_dir, neck_len, head_fwd, dar
     nr0, nr1 = p["neck_r"] if isinstance(p["neck_r"], tuple) else (p["neck_r"], p["neck_r"])
     neck1 = neck0 + neck_len * neck_dir
     parts.append(_capsule(neck0, neck1, nr0, nr1, rgb, SLOT_SKIN, coat=coat, tag="neck"))
-    hb = _basis(_cross(np.array([0.0, 1.0, 0.0]), head_fwd), _cross(head_fwd, _cross(
+    hb = frame_from_lateral_up(cross3(np.array([0.0, 1.0, 0.0]), head_fwd), cross3(head_fwd, cross3(
         np.array([0.0, 1.0, 0.0]), head_fwd)))
     lat, up, fwd = hb[:, 0], hb[:, 1], hb[:, 2]
     sk = np.array(p["skull"])
@@ -666,7 +629,7 @@ def _head_parts(parts, kp, rad, p, rgb, neck0, neck_dir, neck_len, head_fwd, dar
     parts.append(_sphere(m1 + 0.55 * mr * fwd + 0.25 * mr * up, 0.45 * mr, dark, SLOT_HARD))
     e = np.array(p["eye"], float)
     for s, name in ((1, "l_eye"), (-1, "r_eye")):
-        d = _unit(np.array([s * e[0], e[1], e[2]]))
+        d = unit_vector(np.array([s * e[0], e[1], e[2]]))
         pt = centre + hb @ (sk * d)
         parts.append(_sphere(pt - 0.3 * p["eye_r"] * (hb @ (d / sk) / np.linalg.norm(d / sk)), p["eye_r"],
                              dark, SLOT_HARD))
@@ -675,18 +638,18 @@ def _head_parts(parts, kp, rad, p, rgb, neck0, neck_dir, neck_len, head_fwd, dar
     kp["neck"], rad["neck"] = neck0 + 0.33 * neck_len * neck_dir, nr0
     el, er = p["ear_len"], p["ear_r"]
     for s in (1, -1):
-        base = centre + hb @ (sk * _unit(np.array([s * 0.55, 0.75, -0.2])))
+        base = centre + hb @ (sk * unit_vector(np.array([s * 0.55, 0.75, -0.2])))
         if ears_style == "erect":
-            tip = base + el * _unit(up + 0.25 * s * lat - 0.2 * fwd)
+            tip = base + el * unit_vector(up + 0.25 * s * lat - 0.2 * fwd)
             parts.append(_capsule(base, tip, er, er * 0.2, rgb, SLOT_SKIN, coat=coat, tag="head"))
         elif ears_style == "floppy":
-            tip = base + el * _unit(-up + 0.5 * s * lat - 0.1 * fwd)
+            tip = base + el * unit_vector(-up + 0.5 * s * lat - 0.1 * fwd)
             parts.append(_capsule(base, tip, er * 0.9, er * 0.7, rgb, SLOT_SKIN, coat=coat, tag="head"))
         elif ears_style == "side":
-            tip = base + el * _unit(s * lat - 0.2 * up - 0.2 * fwd)
+            tip = base + el * unit_vector(s * lat - 0.2 * up - 0.2 * fwd)
             parts.append(_capsule(base, tip, er, er * 0.5, rgb, SLOT_SKIN, coat=coat, tag="head"))
         elif ears_style == "tall":
-            tip = base + el * _unit(up - 0.35 * fwd + 0.2 * s * lat)
+            tip = base + el * unit_vector(up - 0.35 * fwd + 0.2 * s * lat)
             parts.append(_capsule(base, tip, er, er * 0.35, rgb, SLOT_SKIN, coat=coat, tag="head"))
     return centre, hb, neck1
 
@@ -725,7 +688,7 @@ def _quadruped(species: str, p: dict, gait: str, phase: float, rng: np.random.Ge
     else:
         bob = g["bob"] * leg_len * math.cos(4 * math.pi * phase)
         pitch = 0.0
-    rb = _rot_x(-pitch)
+    rb = axis_angle_matrix(_X, -pitch)
 
     def body(q):   # torso-attached point -> posed
         return c0 + rb @ (np.asarray(q, float) - c0) + np.array([0.0, bob, 0.0])
@@ -796,7 +759,7 @@ def _quadruped(species: str, p: dict, gait: str, phase: float, rng: np.random.Ge
                                     ears_style=style)
     if p.get("mane"):
         mane = np.clip(rgb * 0.35, 0, 1) if rng.random() < 0.7 else _jitter_colour(rng, (0.9, 0.88, 0.8))
-        up_n = _unit(_cross(neck_dir, _cross(np.array([0, 1.0, 0]), neck_dir)))
+        up_n = unit_vector(cross3(neck_dir, cross3(np.array([0, 1.0, 0]), neck_dir)))
         parts.append(_capsule(neck0 + 0.6 * p["neck_r"][0] * up_n, neck1 + 0.6 * p["neck_r"][1] * up_n,
                               0.55 * p["neck_r"][0], 0.5 * p["neck_r"][1], mane, SLOT_CLOTH))
         tail_rgb = mane
@@ -804,8 +767,8 @@ def _quadruped(species: str, p: dict, gait: str, phase: float, rng: np.random.Ge
         tail_rgb = rgb
     if p.get("horns") and rng.random() < 0.5:
         for s in (1, -1):
-            base = centre + hb @ (np.array(p["skull"]) * _unit(np.array([s * 0.5, 0.8, 0.1])))
-            parts.append(_capsule(base, base + p["skull"][0] * 1.2 * _unit(s * hb[:, 0] + 0.8 * hb[:, 1]),
+            base = centre + hb @ (np.array(p["skull"]) * unit_vector(np.array([s * 0.5, 0.8, 0.1])))
+            parts.append(_capsule(base, base + p["skull"][0] * 1.2 * unit_vector(s * hb[:, 0] + 0.8 * hb[:, 1]),
                                   0.025 * p["size"], 0.008, (0.85, 0.8, 0.7), SLOT_HARD))
     tail_root = body((0, hh + 0.55 * rump, -L / 2 + 0.02 * L - 0.85 * rump_len))
     tp = rng.uniform(*p["tail_pitch"])
@@ -842,7 +805,7 @@ def _kangaroo(p: dict, phase: float, rng: np.random.Generator, rgb) -> tuple:
         body_pitch = math.radians(35 - 15 * airborne)
     hip_c = np.array([0.0, hip_y, 0.0])
     axis = np.array([0.0, math.sin(body_pitch), math.cos(body_pitch)])
-    rot = _basis(np.array([1.0, 0, 0]), _cross(axis, np.array([1.0, 0, 0])))   # (lat, up, fwd=axis)
+    rot = frame_from_lateral_up(np.array([1.0, 0, 0]), cross3(axis, np.array([1.0, 0, 0])))   # (lat, up, fwd=axis)
     L, br, w = p["body_len"], p["body_r"], p["width"]
     parts.append(_ellipsoid(hip_c + 0.28 * L * axis + 0.1 * br * rot[:, 1], rot, (br * w * 1.05, br * 1.05, 0.42 * L), rgb,
                             SLOT_SKIN, coat=True, tag="body", fine=True))
@@ -872,9 +835,9 @@ def _kangaroo(p: dict, phase: float, rng: np.random.Generator, rgb) -> tuple:
         lr = "l" if s > 0 else "r"
         sh = hip_c + 0.85 * L * axis + s * p["lat_f"] * rot[:, 0] - 0.03 * rot[:, 1]
         swing = 0.25 * math.sin(2 * math.pi * t) + rng.normal(0, 0.1)
-        elbow = sh + f1 * _unit(-rot[:, 1] * math.cos(0.5 + swing) + rot[:, 2] * 0.3 + 0.1 * s * rot[:, 0])
-        wrist = elbow + f2 * _unit(np.array([0.0, -0.3, 1.0]) + 0.1 * s * rot[:, 0])
-        paw_pt = wrist + f3 * _unit(np.array([0.0, -0.8, 0.6]))
+        elbow = sh + f1 * unit_vector(-rot[:, 1] * math.cos(0.5 + swing) + rot[:, 2] * 0.3 + 0.1 * s * rot[:, 0])
+        wrist = elbow + f2 * unit_vector(np.array([0.0, -0.3, 1.0]) + 0.1 * s * rot[:, 0])
+        paw_pt = wrist + f3 * unit_vector(np.array([0.0, -0.8, 0.6]))
         parts.append(_capsule(sh, elbow, fr0, fr1, rgb, SLOT_SKIN, coat=True, tag="leg"))
         parts.append(_capsule(elbow, wrist, fr1, fr1 * 0.8, rgb, SLOT_SKIN, coat=True, tag="leg"))
         parts.append(_capsule(wrist, paw_pt, fr1 * 0.8, fr1 * 0.6, rgb, SLOT_SKIN, coat=True, tag="leg"))
@@ -883,7 +846,7 @@ def _kangaroo(p: dict, phase: float, rng: np.random.Generator, rgb) -> tuple:
         kp[f"{lr}_front_paw"], rad[f"{lr}_front_paw"] = paw_pt, fr1
     # neck and head
     neck0 = hip_c + 0.98 * L * axis + 0.05 * rot[:, 1]
-    neck_dir = _unit(axis + 1.2 * np.array([0.0, 1.0, 0.0]))
+    neck_dir = unit_vector(axis + 1.2 * np.array([0.0, 1.0, 0.0]))
     yaw_h = rng.normal(0, 0.2)
     head_fwd = _dir(yaw_h, math.radians(rng.normal(-5, 12)))
     _head_parts(parts, kp, rad, p, rgb, neck0, neck_dir, p["neck_len"], head_fwd, dark, ears_style="tall")
@@ -936,14 +899,14 @@ def _bird(p: dict, gait: str, phase: float, rng: np.random.Generator, rgb) -> tu
         spread = rng.uniform(0.0, 0.25) if rng.random() < 0.8 else rng.uniform(0.5, 1.0)
         head_z = 0.04 * math.sin(4 * math.pi * t)          # pigeon head bob
     bp = math.radians(p["body_pitch"] + rng.normal(0, 6))
-    rot = _rot_x(-bp)   # nose up
+    rot = axis_angle_matrix(_X, -bp)   # nose up
     bx = np.array(p["body"])
     centre = np.array([0.0, hip_y + 0.45 * bx[1], 0.0])
     parts.append(_ellipsoid(centre, rot, bx, rgb, SLOT_SKIN, coat=True, tag="body", fine=True))
     # tail feathers
     tail_root = centre + rot @ np.array([0.0, 0.25 * bx[1], -0.92 * bx[2]])
     tdir = _dir(math.pi, math.radians(rng.uniform(5, 35)) + bp)
-    trot = _basis(np.array([1.0, 0, 0]), _cross(tdir, np.array([1.0, 0, 0])))
+    trot = frame_from_lateral_up(np.array([1.0, 0, 0]), cross3(tdir, np.array([1.0, 0, 0])))
     parts.append(_ellipsoid(tail_root + 0.3 * p["tail_len"] * tdir, trot,
                             (0.55 * bx[0] * rng.uniform(0.8, 1.4), 0.015, 0.55 * p["tail_len"]), rgb, SLOT_SKIN,
                             coat=True, tag="tail"))
@@ -953,7 +916,7 @@ def _bird(p: dict, gait: str, phase: float, rng: np.random.Generator, rgb) -> tu
     for i, s in enumerate((1, -1)):
         lr = "l" if s > 0 else "r"
         hip = centre + rot @ np.array([s * p["hip_lat"], -0.35 * bx[1], -0.1 * bx[2]])
-        knee = hip + fem * _unit(np.array([0.0, -0.5, 0.85]))
+        knee = hip + fem * unit_vector(np.array([0.0, -0.5, 0.85]))
         dz, dy = feet[i]
         foot_t = np.array([hip[0], 0.012 + dy, knee[2] - 0.02 + dz])
         ankle, foot = _two_bone(knee, foot_t, tib, tar, np.array([0.0, 0.0, -1.0]))
@@ -975,19 +938,19 @@ def _bird(p: dict, gait: str, phase: float, rng: np.random.Generator, rgb) -> tu
     for s in (1, -1):
         lr = "l" if s > 0 else "r"
         root = centre + rot @ np.array([s * 0.8 * bx[0], 0.45 * bx[1], 0.35 * bx[2]])
-        d1 = _unit((1 - spread) * np.array([s * 0.25, -0.35, -0.4]) +
+        d1 = unit_vector((1 - spread) * np.array([s * 0.25, -0.35, -0.4]) +
                    spread * np.array([s * 1.0, 0.25 + 0.5 * flap, 0.05]))
         wrist = root + w1 * d1
-        d2 = _unit((1 - spread) * (rot @ np.array([s * 0.08, 0.05, -1.0])) +
+        d2 = unit_vector((1 - spread) * (rot @ np.array([s * 0.08, 0.05, -1.0])) +
                    spread * np.array([s * 1.0, 0.4 * flap, -0.35]))
         tip = wrist + w2 * d2
-        normal = _unit((1 - spread) * np.array([s * 1.0, 0.0, 0.0]) + spread * np.array([0.0, 1.0, 0.0]))
+        normal = unit_vector((1 - spread) * np.array([s * 1.0, 0.0, 0.0]) + spread * np.array([0.0, 1.0, 0.0]))
         for a, b, seg_len, c in ((root, wrist, w1, chord), (wrist, tip, w2, 0.8 * chord)):
-            seg = _unit(b - a)
-            cd = _unit(_cross(normal, seg))
+            seg = unit_vector(b - a)
+            cd = unit_vector(cross3(normal, seg))
             if np.dot(cd, np.array([0.0, -0.4, -1.0])) < 0:
                 cd = -cd
-            r_ = np.stack([seg, _cross(cd, seg), cd], axis=1)   # (along, thickness, chord)
+            r_ = np.stack([seg, cross3(cd, seg), cd], axis=1)   # (along, thickness, chord)
             parts.append(_ellipsoid(0.5 * (a + b) + 0.35 * c * cd, r_, (0.55 * seg_len, 0.012, 0.55 * c), wing_rgb,
                                     SLOT_SKIN, coat=True, tag="wing"))
         kp[f"{lr}_shoulder"], rad[f"{lr}_shoulder"] = root, 0.025
@@ -995,7 +958,7 @@ def _bird(p: dict, gait: str, phase: float, rng: np.random.Generator, rgb) -> tu
         kp[f"{lr}_front_paw"], rad[f"{lr}_front_paw"] = tip, 0.015
     # neck, head, beak
     neck0 = centre + rot @ np.array([0.0, 0.5 * bx[1], 0.75 * bx[2]])
-    nd = _unit(np.array([0.0, 1.0, 0.35 + head_z * 5]))
+    nd = unit_vector(np.array([0.0, 1.0, 0.35 + head_z * 5]))
     neck1 = neck0 + p["neck_len"] * nd
     parts.append(_capsule(neck0, neck1, p["neck_r"] * 1.3, p["neck_r"], rgb, SLOT_SKIN, coat=True, tag="neck"))
     kp["neck"], rad["neck"] = neck0 + 0.33 * (neck1 - neck0), p["neck_r"]
@@ -1003,9 +966,9 @@ def _bird(p: dict, gait: str, phase: float, rng: np.random.Generator, rgb) -> tu
     hc = neck1 + np.array([0.0, 0.5 * hr, 0.2 * hr + head_z])
     parts.append(_sphere(hc, hr, rgb, SLOT_SKIN, coat=True, tag="head"))
     fwd = _dir(rng.normal(0, 0.35), math.radians(rng.normal(-10, 12)))
-    hb = _basis(_cross(np.array([0.0, 1.0, 0.0]), fwd), np.array([0.0, 1.0, 0.0]))
+    hb = frame_from_lateral_up(cross3(np.array([0.0, 1.0, 0.0]), fwd), np.array([0.0, 1.0, 0.0]))
     beak0 = hc + 0.8 * hr * hb[:, 2]
-    beak1 = beak0 + p["beak_len"] * _unit(hb[:, 2] - 0.2 * hb[:, 1])
+    beak1 = beak0 + p["beak_len"] * unit_vector(hb[:, 2] - 0.2 * hb[:, 1])
     parts.append(_capsule(beak0, beak1, p["beak_r"], 0.003, beak_rgb, SLOT_HARD))
     kp["nose"], rad["nose"] = beak1, 0.015
     if rng.random() < 0.25:   # comb
@@ -1013,7 +976,7 @@ def _bird(p: dict, gait: str, phase: float, rng: np.random.Generator, rgb) -> tu
                                 SLOT_HARD))
     e = np.array(p["eye"], float)
     for s, name in ((1, "l_eye"), (-1, "r_eye")):
-        d = hb @ _unit(np.array([s * e[0], e[1], e[2]]))
+        d = hb @ unit_vector(np.array([s * e[0], e[1], e[2]]))
         parts.append(_sphere(hc + (hr - 0.3 * p["eye_r"]) * d, p["eye_r"], (0.03, 0.03, 0.03), SLOT_HARD))
         kp[name], rad[name] = hc + hr * d, 0.015
     return parts, kp, rad, stride
@@ -1051,7 +1014,7 @@ def animal_figure(rng: np.random.Generator, species: str | None = None, *, gait:
                  species)
     yaw = rng.uniform(0, 2 * math.pi) if yaw is None else float(yaw)
     t = np.eye(4)
-    t[:3, :3] = _rot_y(yaw)
+    t[:3, :3] = axis_angle_matrix(_Y, yaw)
     fig.transform = t
     fig.gait, fig.phase, fig.params, fig.rgb, fig.cycle_distance = gait, phase, p, rgb, cycle
     return fig
@@ -1101,13 +1064,13 @@ def look_at_camera(eye, target, width: int, height: int, fov_deg: float = 50.0, 
     """A camera at ``eye`` looking at ``target`` (world up +y) with horizontal field of view
     ``fov_deg`` over the image width."""
     eye, target = np.asarray(eye, float), np.asarray(target, float)
-    f = _unit(target - eye)
-    right = _cross(f, np.array([0.0, 1.0, 0.0]))
-    right = _unit(right) if np.linalg.norm(right) > 1e-6 else np.array([1.0, 0, 0])
-    up = _cross(right, f)
+    f = unit_vector(target - eye)
+    right = cross3(f, np.array([0.0, 1.0, 0.0]))
+    right = unit_vector(right) if np.linalg.norm(right) > 1e-6 else np.array([1.0, 0, 0])
+    up = cross3(right, f)
     r = np.stack([right, up, -f], axis=1)
     if roll_deg:
-        r = r @ _rot_axis(np.array([0, 0, 1.0]), math.radians(roll_deg))
+        r = r @ axis_angle_matrix(np.array([0, 0, 1.0]), math.radians(roll_deg))
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = r, eye
     focal = (width / 2) / math.tan(math.radians(fov_deg) / 2)
@@ -1451,7 +1414,7 @@ class SynthRenderer:
         for kind, vec, col, inten in lights:
             if kind == "dir":   # vec: direction towards the light
                 pose = np.eye(4)
-                pose[:3, :3] = _frame_z(vec)
+                pose[:3, :3] = frame_from_z(vec)
                 scene.add(pr.DirectionalLight(color=np.asarray(col, float), intensity=float(inten)), pose=pose)
             else:               # vec: position
                 pose = np.eye(4)
@@ -1474,7 +1437,7 @@ def random_lights(rng: np.random.Generator, verts: np.ndarray, cam: Camera) -> l
         tint = np.clip(1.0 + rng.normal(0, 0.08, 3), 0.7, 1.2)
         out.append(("dir", d, tint, rng.uniform(1.5, 4.5) if i == 0 else rng.uniform(0.3, 2.0)))
     if rng.random() < 0.3:
-        pos = target + _unit(rng.normal(size=3) + np.array([0, 0.8, 0])) * radius * rng.uniform(1.5, 4)
+        pos = target + unit_vector(rng.normal(size=3) + np.array([0, 0.8, 0])) * radius * rng.uniform(1.5, 4)
         dist2 = float(np.sum((pos - target) ** 2))
         out.append(("point", pos, np.clip(1.0 + rng.normal(0, 0.1, 3), 0.7, 1.2), rng.uniform(2, 8) * dist2))
     return out
@@ -1490,10 +1453,10 @@ def _random_occluders(rng, fig: Figure, cam: Camera, verts: np.ndarray) -> list[
         size = radius * rng.uniform(0.12, 0.4)
         col = _random_colour(rng)
         if rng.random() < 0.5:
-            rot = _rot_axis(rng.normal(size=3), rng.uniform(0, math.pi))
+            rot = axis_angle_matrix(rng.normal(size=3), rng.uniform(0, math.pi))
             out.append(_ellipsoid(c, rot, size * rng.uniform(0.3, 1.0, 3), col, SLOT_OCCLUDER))
         else:
-            d = _unit(rng.normal(size=3))
+            d = unit_vector(rng.normal(size=3))
             out.append(_capsule(c - size * d, c + size * d, size * rng.uniform(0.15, 0.4), None, col, SLOT_OCCLUDER))
     return out
 

@@ -1,6 +1,8 @@
 """Rotation helpers in numpy: Euler <-> matrix, 6D, quaternions, yaw. Angles in radians."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _AXES = {"X": 0, "Y": 1, "Z": 2}
@@ -138,3 +140,38 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         k /= np.linalg.norm(k, axis=-1, keepdims=True)
         out[opposite] = 2.0 * k[..., :, None] * k[..., None, :] - np.eye(3)  # 180 degrees about k
     return out
+
+
+def unit_vector(v: np.ndarray) -> np.ndarray:
+    """One 3-vector scaled to unit length (float64; a zero vector stays ~0)."""
+    v = np.asarray(v, dtype=np.float64)
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+def cross3(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (much cheaper than np.cross for single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]], dtype=np.float64)
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix ``(3, 3)`` about the 3-vector ``axis`` (any length) by ``angle`` radians,
+    right hand (Rodrigues); for batches of principal-axis turns see :func:`axis_rotation`."""
+    k = unit_vector(axis)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx
+
+
+def frame_from_z(d: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is the unit vector along ``d``."""
+    z = unit_vector(d)
+    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
+    x = unit_vector(cross3(helper, z))
+    return np.stack([x, cross3(z, x), z], axis=1)
+
+
+def frame_from_lateral_up(lat: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Rotation with columns (lateral, up, forward) from an approximate lateral and up direction:
+    up is kept, lateral is orthogonalised, forward = lateral x up (+z when lateral = +x, up = +y)."""
+    up = unit_vector(up)
+    lat = unit_vector(lat - np.dot(lat, up) * up)
+    return np.stack([lat, up, cross3(lat, up)], axis=1)
