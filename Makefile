@@ -28,16 +28,16 @@ $(VENV)/.full: pyproject.toml
 demo: $(VENV)/.runtime
 	$(PY) -m anyact_runtime.cli demo -o demo_out
 
-$(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data.py training/anyact_training/captions.py training/anyact_training/mocap_readers.py training/anyact_training/retarget.py runtime/anyact_runtime/motion/features.py runtime/anyact_runtime/motion/motion.py runtime/anyact_runtime/motion/bvh.py runtime/anyact_runtime/motion/rotations.py
-	$(PY) -m anyact_training.data --shared $(SHARED) --out $(DATA)
+$(DATA)/processed/manifest.json: $(VENV)/.full training/anyact_training/data/build.py training/anyact_training/data/captions.py training/anyact_training/data/mocap_readers.py training/anyact_training/data/retarget.py runtime/anyact_runtime/motion/features.py runtime/anyact_runtime/motion/motion.py runtime/anyact_runtime/motion/bvh.py runtime/anyact_runtime/motion/rotations.py
+	$(PY) -m anyact_training.data.build --shared $(SHARED) --out $(DATA)
 
 data: $(DATA)/processed/manifest.json
 
 # HDM05 retargeted onto our skeleton, for evaluation only (never mixed into training)
 .PHONY: ood-data
 ood-data: $(DATA)/ood/hdm05/index.json
-$(DATA)/ood/hdm05/index.json: $(VENV)/.full training/anyact_training/ood_data.py training/anyact_training/mocap_readers.py training/anyact_training/retarget.py runtime/anyact_runtime/motion/rotations.py
-	$(PY) -m anyact_training.ood_data --shared $(SHARED) --out $(DATA)
+$(DATA)/ood/hdm05/index.json: $(VENV)/.full training/anyact_training/data/ood_data.py training/anyact_training/data/mocap_readers.py training/anyact_training/data/retarget.py runtime/anyact_runtime/motion/rotations.py
+	$(PY) -m anyact_training.data.ood_data --shared $(SHARED) --out $(DATA)
 
 test: $(VENV)/.full data render-deps browser-deps
 	PYOPENGL_PLATFORM=osmesa $(PY) -m pytest -q
@@ -49,19 +49,19 @@ clean-data:
 .PHONY: train-tokenizer tokens train-mask train-residual train-length train-base export eval-base
 
 train-tokenizer: $(VENV)/.full data
-	$(PY) -m anyact_training.train_tokenizer --out runs/tokenizer --steps 4500
+	$(PY) -m anyact_training.stages.train_tokenizer --out runs/tokenizer --steps 4500
 
 tokens: $(VENV)/.full data
-	HF_HUB_OFFLINE=1 $(PY) -m anyact_training.tokens --tokenizer runs/tokenizer/best.pt --out $(DATA)/tokens
+	HF_HUB_OFFLINE=1 $(PY) -m anyact_training.data.tokens --tokenizer runs/tokenizer/best.pt --out $(DATA)/tokens
 
 train-mask: $(VENV)/.full
-	$(PY) -m anyact_training.train_generator --stage mask --steps 3000
+	$(PY) -m anyact_training.stages.train_generator --stage mask --steps 3000
 
 train-residual: $(VENV)/.full
-	$(PY) -m anyact_training.train_generator --stage residual --steps 3000
+	$(PY) -m anyact_training.stages.train_generator --stage residual --steps 3000
 
 train-length: $(VENV)/.full
-	$(PY) -m anyact_training.train_generator --stage length --steps 1500
+	$(PY) -m anyact_training.stages.train_generator --stage length --steps 1500
 
 train-base: train-tokenizer tokens train-mask train-residual train-length
 
@@ -69,10 +69,10 @@ export: $(VENV)/.full
 	$(PY) -m anyact_export.generator --runs runs --data $(DATA)/processed --out models/base
 
 runs/evaluator/best.pt: | $(VENV)/.full
-	$(PY) -m anyact_training.evaluator train --out runs/evaluator --steps 1500
+	$(PY) -m anyact_training.models.evaluator train --out runs/evaluator --steps 1500
 
 eval-base: $(VENV)/.full data runs/evaluator/best.pt
-	HF_HUB_OFFLINE=1 $(PY) -m anyact_training.evaluator eval-base --json results/base_eval.json
+	HF_HUB_OFFLINE=1 $(PY) -m anyact_training.models.evaluator eval-base --json results/base_eval.json
 
 bench: $(VENV)/.full
 	$(PY) -m anyact_export.bench --json results/bench_base.json
@@ -83,7 +83,7 @@ bench: $(VENV)/.full
 
 # ---- motion condition learning (issues 4 and 10) ---------------------------------------------
 # The base generator is frozen and shipped (models/base); its torch modules are recovered exactly
-# from the graphs (anyact_training/recover.py), so these targets need no runs/ from earlier sessions.
+# from the graphs (anyact_training/models/recover.py), so these targets need no runs/ from earlier sessions.
 # encoder: a tokenizer encoder trained against the shipped decoder + codebooks, so that new motion
 # (CMU, procedural families, augmented copies) gets the frozen base's tokens.
 # adapter-data: base tokens + conditions for every source, 2 augmented copies per train take.
@@ -93,42 +93,42 @@ ADAPTER1_STEPS ?= 600
 ADAPTER2_STEPS ?= 600
 ADAPTER_THREADS ?= 1
 encoder: $(VENV)/.full data
-	$(PY) -m anyact_training.train_tokenizer --frozen-decoder models/base/decoder.onnx --out runs/encoder --steps 3000 --batch 64 --lr 4e-4 --eval-takes 60 --threads 1
+	$(PY) -m anyact_training.stages.train_tokenizer --frozen-decoder models/base/decoder.onnx --out runs/encoder --steps 3000 --batch 64 --lr 4e-4 --eval-takes 60 --threads 1
 
 # tune-decoder: encoder + decoder fine-tuned on the data + the procedural families, codebooks fixed
 # (the base's tokens keep their meaning; the decoder learns poses the data never had), then
 # `python -m anyact_export.decoder` re-exports models/base/decoder.onnx.
 tune-decoder: $(VENV)/.full data
-	$(PY) -m anyact_training.train_tokenizer --frozen-decoder models/base/decoder.onnx --tune-decoder --init-encoder runs/encoder/best.pt --synthetic 40 --out runs/tokenizer_ft --steps 2000 --batch 64 --lr 2e-4 --eval-takes 60 --threads 1
+	$(PY) -m anyact_training.stages.train_tokenizer --frozen-decoder models/base/decoder.onnx --tune-decoder --init-encoder runs/encoder/best.pt --synthetic 40 --out runs/tokenizer_ft --steps 2000 --batch 64 --lr 2e-4 --eval-takes 60 --threads 1
 	$(PY) -m anyact_export.decoder --tokenizer runs/tokenizer_ft/best.pt --out models/base
 
 adapter-data: $(VENV)/.full data
-	$(PY) -m anyact_training.adapter_data --data $(DATA)/processed --encoder runs/tokenizer_ft/best.pt --out $(DATA)/adapter
+	$(PY) -m anyact_training.data.adapter_data --data $(DATA)/processed --encoder runs/tokenizer_ft/best.pt --out $(DATA)/adapter
 
 # the session-2 layout (Bandai only, separate token and condition caches), kept for its tests
 condition-data: $(VENV)/.full data
-	$(PY) -m anyact_training.condition_data --data $(DATA)/processed --out $(DATA)/condition
+	$(PY) -m anyact_training.data.condition_data --data $(DATA)/processed --out $(DATA)/condition
 
 train-adapter1: $(VENV)/.full
-	$(PY) -m anyact_training.train_adapters --stage 1 --steps $(ADAPTER1_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
+	$(PY) -m anyact_training.stages.train_adapters --stage 1 --steps $(ADAPTER1_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
 
 # leave-content-out (eval-ood part ii): stage 2 without the wave group and without augmented copies,
 # and the matched control (same data minus nothing), both from runs/adapter1; ~25 min each here
 .PHONY: train-loco
 train-loco: $(VENV)/.full
-	$(PY) -m anyact_training.train_adapters --stage 2 --steps 400 --stage1 runs/adapter1 --threads 1 --exclude-content wave --out runs/adapter2_loco_wave
-	$(PY) -m anyact_training.train_adapters --stage 2 --steps 400 --stage1 runs/adapter1 --threads 1 --exclude-content none --out runs/adapter2_loco_control
+	$(PY) -m anyact_training.stages.train_adapters --stage 2 --steps 400 --stage1 runs/adapter1 --threads 1 --exclude-content wave --out runs/adapter2_loco_wave
+	$(PY) -m anyact_training.stages.train_adapters --stage 2 --steps 400 --stage1 runs/adapter1 --threads 1 --exclude-content none --out runs/adapter2_loco_control
 	$(PY) -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2_loco_wave/best.pt --out runs/export_loco_wave
 	$(PY) -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2_loco_control/best.pt --out runs/export_loco_control
 
 train-adapter2: $(VENV)/.full
-	$(PY) -m anyact_training.train_adapters --stage 2 --steps $(ADAPTER2_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
+	$(PY) -m anyact_training.stages.train_adapters --stage 2 --steps $(ADAPTER2_STEPS) --threads $(ADAPTER_THREADS) --init-cue models/condition/mask_transformer_cue.onnx
 
 # Ablation protocol (sized for 2 cores): every ablation is a short stage 2 (ABL_STEPS) from the
 # one shared stage-1 run; (b') is the full method under the same protocol, so (c)-(f) compare to it.
 # (d) and (e) therefore drop 3D-GA / L_O in stage 2 only (see results/condition.md).
 ABL_STEPS ?= 400
-ABL = $(PY) -m anyact_training.train_adapters --stage 2 --steps $(ABL_STEPS) --stage1 runs/adapter1 --threads 1
+ABL = $(PY) -m anyact_training.stages.train_adapters --stage 2 --steps $(ABL_STEPS) --stage1 runs/adapter1 --threads 1
 train-ablations: $(VENV)/.full
 	$(ABL) --out runs/adapter2_short
 	$(ABL) --ablation no_l3d
@@ -140,17 +140,17 @@ export-condition: $(VENV)/.full
 	$(PY) -m anyact_export.adapter --base models/base/mask_transformer.onnx --adapter runs/adapter2/best.pt --out models/condition
 
 eval: $(VENV)/.full data
-	$(PY) -m anyact_training.eval_condition --takes 100 --out results/condition.md
-	$(PY) -m anyact_training.eval_condition --takes 100 --prompt neutral --methods b0,b --out results/condition_neutral.md
-	$(PY) -m anyact_training.eval_condition --takes 100 --methods b0 --refine 1.0 --out results/condition_refine.md
-	$(PY) -m anyact_training.eval_condition --takes 100 --methods b0 --prompt neutral --refine 1.0 --out results/condition_neutral_refine.md
+	$(PY) -m anyact_training.eval.condition --takes 100 --out results/condition.md
+	$(PY) -m anyact_training.eval.condition --takes 100 --prompt neutral --methods b0,b --out results/condition_neutral.md
+	$(PY) -m anyact_training.eval.condition --takes 100 --methods b0 --refine 1.0 --out results/condition_refine.md
+	$(PY) -m anyact_training.eval.condition --takes 100 --methods b0 --prompt neutral --refine 1.0 --out results/condition_neutral_refine.md
 
 # ---- path B of the video feature extractor: synthetic renders -> keypoint heads -> ONNX ------
 .PHONY: render-deps browser-deps vfe-data train-vfe export-vfe eval-vfe demo-clip
 
 # the shipped demo input (examples/demo_kangaroo.*), rendered by our own code
 demo-clip: $(VENV)/.full render-deps
-	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.demo_clip --out examples
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.demo_clip --out examples
 
 # the browser test drives Debian's chromium headless through chromedriver
 browser-deps:
@@ -165,16 +165,16 @@ render-deps:
 	  else echo "missing libOSMesa: install the Debian package libosmesa6 (apt-get install libosmesa6)"; exit 1; fi; }
 
 vfe-data: $(VENV)/.full data render-deps
-	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth_keypoints --processed $(DATA)/processed --out $(DATA)/vfe
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.keypoints --processed $(DATA)/processed --out $(DATA)/vfe
 
 train-vfe: $(VENV)/.full
-	$(PY) -m anyact_training.train_keypoints --kind human & p=$$!; $(PY) -m anyact_training.train_keypoints --kind animal && wait $$p
+	$(PY) -m anyact_training.stages.train_keypoints --kind human & p=$$!; $(PY) -m anyact_training.stages.train_keypoints --kind animal && wait $$p
 
 export-vfe: $(VENV)/.full
 	$(PY) -m anyact_export.vfe --runs runs --out models/vfe
 
 eval-vfe: $(VENV)/.full
-	$(PY) -m anyact_training.eval_vfe --shared $(SHARED) --out results/vfe.md
+	$(PY) -m anyact_training.eval.vfe --shared $(SHARED) --out results/vfe.md
 	$(PY) -m anyact_export.eval_vfe --shared $(SHARED) --out results/vfe_real.md
 
 # ---- issue 11: real-footage reference set (examples/reference) and the pretrained human model ----
@@ -197,18 +197,18 @@ blazepose: $(TFENV)/.ok
 	PYTHONPATH=runtime:export $(TFENV)/bin/python -m anyact_export.blazepose --out models/vfe
 
 # ---- out-of-distribution cues (issue 10 §4): HDM05 cut actions, leave-content-out, authored cues --
-# `ood-data` (data/ood/hdm05, anyact_training.ood_data) comes with the HDM05 reader.
+# `ood-data` (data/ood/hdm05, anyact_training.data.ood_data) comes with the HDM05 reader.
 # Name the run's column with OOD_LABEL; OOD_ARGS passes e.g. --graph PATH --candidates K
 # --graph-loco PATH --loco-content wave, --refine 1.0 (the cue-fit post-process, which generate()
 # applies by default with a cue; eval-ood measures the learned result unless it is given).
 # Earlier labels in results/condition_ood.json are kept.
-# leave-content-out (part ii): make train-loco, then `python -m anyact_training.eval_ood --out
+# leave-content-out (part ii): make train-loco, then `python -m anyact_training.eval.ood --out
 # results/condition_ood_loco.md --parts loco --graph-loco runs/export_loco_wave --label ...` (and the control).
 .PHONY: eval-ood
 OOD_LABEL ?= shipped-2026-12
 OOD_ARGS ?=
 eval-ood: $(VENV)/.runtime ood-data
-	$(PY) -m anyact_training.eval_ood --out results/condition_ood.md --label "$(OOD_LABEL)" $(OOD_ARGS)
+	$(PY) -m anyact_training.eval.ood --out results/condition_ood.md --label "$(OOD_LABEL)" $(OOD_ARGS)
 
 # ---- compact weight storage (issue 12): run after any export (export, export-condition, export-vfe) ----
 # Each graph is stored as fp16 (else fp16 + an int8 correction), compute fp32, only where its parity

@@ -21,8 +21,8 @@ from anyact_runtime.motion import skeleton as sk  # noqa: E402
 from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to_motion, motion_to_features  # noqa: E402
 from anyact_runtime.motion.motion import Motion  # noqa: E402
 from anyact_runtime.motion.rotations import axis_rotation  # noqa: E402
-from anyact_training import adapter_data, augment, tokens  # noqa: E402
 from anyact_training.common import save_checkpoint  # noqa: E402
+from anyact_training.data import adapter_data, augment, tokens  # noqa: E402
 from anyact_training.errors import TrainingError  # noqa: E402
 
 pytestmark = pytest.mark.torch

@@ -5,8 +5,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from anyact_training.adapters import Adapter, adapted_logits, alignment_loss, orthogonality_loss  # noqa: E402
-from anyact_training.generator import MaskTransformer, TransformerConfig  # noqa: E402
+from anyact_training.adapters.adapter import Adapter, adapted_logits  # noqa: E402
+from anyact_training.losses.adapter_losses import alignment_loss, orthogonality_loss  # noqa: E402
+from anyact_training.models.generator import MaskTransformer, TransformerConfig  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

@@ -1,4 +1,4 @@
-"""Augmentation against the class shortcut (training/anyact_training/augment.py)."""
+"""Augmentation against the class shortcut (training/anyact_training/data/augment.py)."""
 from __future__ import annotations
 
 import json
@@ -11,7 +11,7 @@ from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.motion.features import facing_angles, features_to_motion, motion_to_features
 from anyact_runtime.motion.motion import Motion
 from anyact_runtime.motion.rotations import axis_rotation, euler_to_matrix, yaw_matrix
-from anyact_training import augment as A
+from anyact_training.data import augment as A
 from tests.test_projection import walking_figure
 
 pytestmark = pytest.mark.torch
@@ -607,7 +607,7 @@ def _take_features(frames=60):
 
 
 def test_augmented_views_without_cue_augment_equals_take_conditions():
-    from anyact_training.condition_data import take_conditions
+    from anyact_training.data.condition_data import take_conditions
 
     feats = _take_features()
     joints = features_to_motion(feats, FPS).joints()

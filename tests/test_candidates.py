@@ -33,7 +33,7 @@ def tiny(tmp_path_factory):
     torch = pytest.importorskip("torch")
     from anyact_export.adapter import export_cue_graph
     from anyact_export.generator import export_models, tiny_models
-    from anyact_training.adapters import Adapter
+    from anyact_training.adapters.adapter import Adapter
 
     base_dir, cue_dir, other_dir = (tmp_path_factory.mktemp(n) for n in ("base", "cue", "other_base"))
     tok, mask, res, length = tiny_models(seed=1)
@@ -80,7 +80,7 @@ def test_split_rows_equal_the_cue_graph_rows(tiny, k, n):
 @pytest.mark.torch
 @pytest.mark.parametrize("seed,n", [(0, 12), (1, 3)])
 def test_batched_candidates_equal_single_loops_and_the_reference(tiny, seed, n):
-    from anyact_training.reference import reference_tokens
+    from anyact_training.models.reference import reference_tokens
     base_dir, cue_dir, _, mask, res, ad = tiny
     gen = BaseGenerator(base_dir, cue_model_dir=cue_dir)
     text, cue = _inputs(mask, seed, n)

@@ -13,8 +13,8 @@ from anyact_runtime.cue.cue import Cue  # noqa: E402
 from anyact_runtime.errors import AnyActError  # noqa: E402
 from anyact_runtime.generation.generator import BaseGenerator, SampleOptions  # noqa: E402
 from anyact_runtime.sessions import session  # noqa: E402
-from anyact_training.adapters import Adapter  # noqa: E402
-from anyact_training.reference import reference_tokens  # noqa: E402
+from anyact_training.adapters.adapter import Adapter  # noqa: E402
+from anyact_training.models.reference import reference_tokens  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

@@ -12,8 +12,8 @@ torch = pytest.importorskip("torch")  # anyact_training needs the [train] extra
 from pathlib import Path  # noqa: E402
 
 from anyact_runtime.motion.motion import Motion  # noqa: E402
-from anyact_training.captions import CMU_DESCRIPTIONS, captions, cmu_captions  # noqa: E402
-from anyact_training.data import SOURCES, Source, build, take_from_motion  # noqa: E402
+from anyact_training.data.build import SOURCES, Source, build, take_from_motion  # noqa: E402
+from anyact_training.data.captions import CMU_DESCRIPTIONS, captions, cmu_captions  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

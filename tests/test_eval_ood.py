@@ -1,4 +1,4 @@
-"""`make eval-ood` (training/anyact_training/eval_ood.py): the authored cues, the aggregation,
+"""`make eval-ood` (training/anyact_training/eval/ood.py): the authored cues, the aggregation,
 an end-to-end --quick run that keeps an earlier label, the HDM05 part against a fake reader,
 and clear errors for bad arguments."""
 from __future__ import annotations
@@ -15,7 +15,7 @@ from anyact_runtime import sessions
 from anyact_runtime.cue.cue import normalized
 from anyact_runtime.geometry.metrics import dominant_frequency
 from anyact_runtime.motion.skeleton import JOINT_INDEX
-from anyact_training import eval_ood as E
+from anyact_training.eval import ood as E
 
 pytestmark = pytest.mark.torch
 
@@ -190,7 +190,7 @@ def test_quick_run_writes_md_and_json_and_keeps_an_earlier_label(tmp_path):
 
 
 def test_hdm05_part_with_a_fake_reader(tmp_path):
-    """Until anyact_training.ood_data exists: takes shaped like load_hdm05's (name, cls, actor,
+    """Until anyact_training.data.ood_data exists: takes shaped like load_hdm05's (name, cls, actor,
     motion at 20 fps on our skeleton), here short generated motions."""
     import anyact_runtime
     motions = [anyact_runtime.generate(text="a person walks", seconds=s, seed=k) for k, s in enumerate((1.6, 2.4))]
@@ -221,7 +221,7 @@ def test_hdm05_part_with_a_fake_reader(tmp_path):
 
 
 def test_eval_ood_does_not_import_torch():
-    code = "import sys, anyact_training.eval_ood; sys.exit('torch' in sys.modules)"
+    code = "import sys, anyact_training.eval.ood; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 

@@ -11,7 +11,7 @@ torch = pytest.importorskip("torch")
 from anyact_export.generator import example_inputs, export_models, tiny_models  # noqa: E402
 from anyact_runtime.generation.generator import BaseGenerator, SampleOptions  # noqa: E402
 from anyact_runtime.sessions import session  # noqa: E402
-from anyact_training.reference import reference_tokens  # noqa: E402
+from anyact_training.models.reference import reference_tokens  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

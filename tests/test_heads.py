@@ -15,8 +15,8 @@ from anyact_runtime.vfe.heads import HeadError, KeypointHead, OneEuro, decode_he
 torch = pytest.importorskip("torch")
 
 from anyact_export.vfe import export_head, tiny_head  # noqa: E402
-from anyact_training.keypoint_head import gaussian_targets  # noqa: E402
-from anyact_training.train_keypoints import augment, flip_perm, pck  # noqa: E402
+from anyact_training.models.keypoint_head import gaussian_targets  # noqa: E402
+from anyact_training.stages.train_keypoints import augment, flip_perm, pck  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

@@ -36,8 +36,8 @@ DYNAMIC_IMPORTERS = {"import_module", "__import__", "find_spec", "run_module", "
 KNOWN_TRAINING_TO_EXPORT = {
     # recover.py rebuilds torch modules from the shipped graphs and checks them with the exporter
     # itself (generator._export, example_inputs; the cue graph's CueMaskGraph / export_cue_graph)
-    ("training/anyact_training/recover.py", "anyact_export.generator"),
-    ("training/anyact_training/recover.py", "anyact_export.adapter"),
+    ("training/anyact_training/models/recover.py", "anyact_export.generator"),
+    ("training/anyact_training/models/recover.py", "anyact_export.adapter"),
 }
 
 # ---- (c) the runtime's layers, lowest first; a module may import its own layer or lower ----------

@@ -11,7 +11,7 @@ import pytest
 
 from anyact_runtime.errors import AnyActError
 from anyact_runtime.motion.rotations import axis_rotation
-from anyact_training.mocap_readers import (
+from anyact_training.data.mocap_readers import (
     INCH_M,
     MocapError,
     SourceTake,

@@ -18,10 +18,10 @@ from onnx import numpy_helper  # noqa: E402
 
 from anyact_export.adapter import CueMaskGraph, export_cue_graph  # noqa: E402
 from anyact_export.generator import export_models, tiny_models  # noqa: E402
-from anyact_training import recover as R  # noqa: E402
-from anyact_training.adapters import Adapter  # noqa: E402
-from anyact_training.generator import TransformerConfig  # noqa: E402
-from anyact_training.tokenizer import TokenizerConfig  # noqa: E402
+from anyact_training.adapters.adapter import Adapter  # noqa: E402
+from anyact_training.models import recover as R  # noqa: E402
+from anyact_training.models.generator import TransformerConfig  # noqa: E402
+from anyact_training.models.tokenizer import TokenizerConfig  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

@@ -14,8 +14,8 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("onnx")
 
 from anyact_export.adapter import CueMaskGraph  # noqa: E402
-from anyact_training import recover as R  # noqa: E402
-from anyact_training.adapters import Adapter  # noqa: E402
+from anyact_training.adapters.adapter import Adapter  # noqa: E402
+from anyact_training.models import recover as R  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

@@ -11,8 +11,8 @@ import pytest
 from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.motion.motion import Motion
 from anyact_runtime.motion.rotations import euler_to_matrix, rotation_between
-from anyact_training.mocap_readers import SourceTake, read_asf_amc, read_bvh_take
-from anyact_training.retarget import (
+from anyact_training.data.mocap_readers import SourceTake, read_asf_amc, read_bvh_take
+from anyact_training.data.retarget import (
     ASF31_RIG,
     CC_BASE_RIG,
     FOOT_CONTACT_HEIGHT,
@@ -225,7 +225,7 @@ def test_ood_hdm05_round_trip(tmp_path, hdm05_pairs):  # noqa: F811
     import shutil
 
     from anyact_runtime.errors import AnyActError
-    from anyact_training.ood_data import convert, load_hdm05, write
+    from anyact_training.data.ood_data import convert, load_hdm05, write
 
     raw = tmp_path / "raw"
     for asf, amc in hdm05_pairs:

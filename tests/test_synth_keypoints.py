@@ -1,4 +1,4 @@
-"""The synthetic keypoint-image generator (training/anyact_training/synth_keypoints.py).
+"""The synthetic keypoint-image generator (training/anyact_training/synth/keypoints.py).
 
 A few dozen small offscreen renders in all (pyrender; OSMesa when there is no display)."""
 from __future__ import annotations
@@ -19,7 +19,7 @@ if importlib.util.find_spec("pyrender") is None or importlib.util.find_spec("tri
 from anyact_runtime.cue.keypoint_sets import AP10K, COCO17  # noqa: E402
 from anyact_runtime.motion.skeleton import JOINT_INDEX  # noqa: E402
 from anyact_runtime.testing.synthetic import procedural_figure  # noqa: E402
-from anyact_training import synth_keypoints as sk  # noqa: E402
+from anyact_training.synth import keypoints as sk  # noqa: E402
 
 pytestmark = [pytest.mark.torch, pytest.mark.render]
 

@@ -1,4 +1,4 @@
-"""Procedural human motion (training/anyact_training/synth_motion.py): every family on our skeleton,
+"""Procedural human motion (training/anyact_training/synth/motion.py): every family on our skeleton,
 feet on (never through) the floor and still while planted, ballistic hops at the requested tempo,
 arms flapping at theirs, the poses each family promises (seated hips, lying on the floor, hands on
 the floor), determinism, and clear errors for bad arguments."""
@@ -12,7 +12,7 @@ import pytest
 from anyact_runtime.errors import AnyActError
 from anyact_runtime.geometry.metrics import dominant_frequency
 from anyact_runtime.motion import skeleton as sk
-from anyact_training import synth_motion as sm
+from anyact_training.synth import motion as sm
 
 pytestmark = pytest.mark.torch
 

@@ -7,9 +7,9 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from anyact_training.common import lr_at, train_loop  # noqa: E402
-from anyact_training.generator import TransformerConfig  # noqa: E402
-from anyact_training.tokenizer import RVQVAE, TokenizerConfig  # noqa: E402
-from anyact_training.train_generator import corrupt  # noqa: E402
+from anyact_training.models.generator import TransformerConfig  # noqa: E402
+from anyact_training.models.tokenizer import RVQVAE, TokenizerConfig  # noqa: E402
+from anyact_training.stages.train_generator import corrupt  # noqa: E402
 
 pytestmark = pytest.mark.torch
 

@@ -21,7 +21,7 @@ import torch
 import torch.nn as nn
 
 from anyact_runtime.cue.layout import LOCAL2D_DIM, TOKEN_STRIDE
-from anyact_training.adapters import Adapter, adapted_logits
+from anyact_training.adapters.adapter import Adapter, adapted_logits
 
 from .generator import export_onnx
 
@@ -62,7 +62,7 @@ def export_cue_graph(out: Path, base, adapter: Adapter, card: dict | None = None
 
 
 def main(argv=None) -> int:
-    from anyact_training.train_adapters import AdapterBundle, load_base
+    from anyact_training.stages.train_adapters import AdapterBundle, load_base
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", type=Path, default=Path("models/base/mask_transformer.onnx"),
                     help="the frozen base: the shipped graph (recovered exactly) or a runs/mask/best.pt")
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
             k: old[k] for k in ("name", "data", "recipe", "training", "evaluation") if k in old}
     card = {"name": "AnyAct 2D local adapter (2D-LA) on the frozen base", "command": "make export-condition",
             "data": "make data -> make adapter-data: the train split of Bandai-Namco Research Motion Dataset 1+2 "
-                    "(CC BY-NC 4.0) + CMU subjects 1-7 (retargeted) + procedural families (anyact_training.synth_motion), "
+                    "(CC BY-NC 4.0) + CMU subjects 1-7 (retargeted) + procedural families (anyact_training.synth.motion), "
                     "each take plus 2 motion-level augmented copies (time warp, smooth warp, mirror, recombination); "
                     "4 random virtual cameras per take with the cue-level augmentation (non-human proportions, "
                     "crouched root, arms to the ground, head forward) on top of the session-2 one",

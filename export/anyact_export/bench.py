@@ -27,8 +27,8 @@ import torch
 
 from anyact_runtime.generation.generator import BaseGenerator, SampleOptions
 from anyact_runtime.motion.features import FPS, features_to_motion
-from anyact_training.generator import MaskTransformer, ResidualTransformer, TransformerConfig
-from anyact_training.reference import reference_tokens
+from anyact_training.models.generator import MaskTransformer, ResidualTransformer, TransformerConfig
+from anyact_training.models.reference import reference_tokens
 
 
 def _bench_cue(n: int) -> np.ndarray:
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
     t_eager_base, _ = timed(lambda: eager(0), args.repeats)
     cue_res = {}
     if gen.cue is not None:
-        from anyact_training.adapters import Adapter
+        from anyact_training.adapters.adapter import Adapter
         cue_feat = _bench_cue(n)
         gen.sample_tokens_cue(vec, cue_feat, np.random.default_rng(0).random, opts)  # warm-up
         t_cue, _ = timed(lambda: gen.sample_tokens_cue(vec, cue_feat, np.random.default_rng(0).random, opts), args.repeats)

@@ -15,7 +15,7 @@ tensor's largest magnitude, e.g. values under fp16's range) stay fp32, as do sma
 
 The fp16 tensor keeps the initializer's name (its consumers read the Cast's output), so a
 reader of weights by name finds every weight; :func:`fp32_initializers` (and
-``anyact_training.recover``, which reads the same storage nodes) gives the values the graph
+``anyact_training.models.recover``, which reads the same storage nodes) gives the values the graph
 computes with, the int8 correction included.
 
 ``residual=True`` (storage ``fp16+int8``, 3 bytes a weight instead of 2) also stores the fp16

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from anyact_training.data.tokens import load_tokenizer
 from anyact_training.errors import TrainingError, run_main
-from anyact_training.recover import graph_weights
-from anyact_training.tokens import load_tokenizer
+from anyact_training.models.recover import graph_weights
 
 from .generator import DecoderGraph, export_decoder_graph
 
@@ -45,7 +45,7 @@ def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
     card["decoder_finetune"] = {
         "command": "make tune-decoder, then python -m anyact_export.decoder",
         "what": "encoder trained against the shipped decoder, then encoder + decoder fine-tuned on the train split plus "
-                "the procedural families (anyact_training.synth_motion) with the 6 codebooks fixed",
+                "the procedural families (anyact_training.synth.motion) with the 6 codebooks fixed",
         "steps": st["step"], "val": st.get("eval"), "args": st["config"].get("args")}
     card_path.write_text(json.dumps(card, indent=1))
     return card["decoder_finetune"]

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from anyact_training.generator import LengthEstimator, MaskTransformer, ResidualTransformer, TransformerConfig
-from anyact_training.tokenizer import RVQVAE, TokenizerConfig
+from anyact_training.models.generator import LengthEstimator, MaskTransformer, ResidualTransformer, TransformerConfig
+from anyact_training.models.tokenizer import RVQVAE, TokenizerConfig
 
 OPSET = 17
 
@@ -123,7 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("models/base"))
     ap.add_argument("--residual-layers", type=int, default=0,
                     help="residual layers the runtime samples by default (0: base layer only; see "
-                         "`python -m anyact_training.evaluator residual-check`)")
+                         "`python -m anyact_training.models.evaluator residual-check`)")
     ap.add_argument("--note", default="", help="free text for the card (e.g. measured numbers)")
     args = ap.parse_args(argv)
     tok, st_tok = _load(args.runs / "tokenizer" / "best.pt", lambda cfg: RVQVAE(TokenizerConfig(**cfg["tokenizer"])))

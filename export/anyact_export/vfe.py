@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from anyact_training.keypoint_head import HeadConfig, KeypointNet
+from anyact_training.models.keypoint_head import HeadConfig, KeypointNet
 
 from .generator import export_onnx
 
@@ -55,9 +55,9 @@ def main(argv=None) -> int:
         model = KeypointNet(HeadConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in st["config"]["head"].items()}))
         model.load_state_dict(st["model"])
         card = {"name": f"AnyAct {kind} keypoint head", "kind": kind, "keypoints": st["config"]["keypoints"],
-                "command": f"python -m anyact_training.train_keypoints --kind {kind} (make train-vfe), "
+                "command": f"python -m anyact_training.stages.train_keypoints --kind {kind} (make train-vfe), "
                            f"then python -m anyact_export.vfe (make export-vfe)",
-                "data": "synthetic pyrender renders (python -m anyact_training.synth_keypoints)",
+                "data": "synthetic pyrender renders (python -m anyact_training.synth.keypoints)",
                 "training": {"steps": st["step"], "val": st["eval"], "args": st["config"]["args"]}}
         cards[kind] = export_head(model, args.out / f"{kind}.onnx", card)
     print(json.dumps(cards, indent=1))

@@ -1,7 +1,7 @@
 """Iterative masked decoding with classifier-free guidance, in numpy (MoMask-style).
 
 The logits come from a callable, so the same loop drives the ONNX graphs (runtime) and is
-mirrored step for step by the torch reference loop (training/anyact_training/reference.py) for
+mirrored step for step by the torch reference loop (training/anyact_training/models/reference.py) for
 parity tests: both draw their Gumbel noise through the same `uniform(shape)` callback, in the
 same order, so the same draws give identical tokens.
 

@@ -45,7 +45,7 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
         return logits[1] + cond_scale * (logits[0] - logits[1])
 
     if adapter is not None:
-        from .adapters import adapted_logits
+        from ..adapters.adapter import adapted_logits
         text3 = text[:1].expand(3, -1)
         drop3, cue_drop3 = torch.tensor([1.0, 0.0, 0.0]), torch.tensor([1.0, 1.0, 0.0])
         cue3 = torch.from_numpy(np.asarray(cue, np.float32))[None].expand(3, -1, -1)

@@ -1,6 +1,6 @@
 """`make eval-vfe`: the video feature extractor on held-out synthetic renders and real clips.
 
-    python -m anyact_training.eval_vfe --out results/vfe.md
+    python -m anyact_training.eval.vfe --out results/vfe.md
 
 1. Each shipped head (models/vfe, through onnxruntime exactly as the runtime runs it) on the
    held-out synthetic renders data/vfe/{kind}_val.npz: PCK@0.1 over visible keypoints (the
@@ -27,7 +27,7 @@ from anyact_runtime.vfe.heads import THRESHOLD, KeypointHead
 from anyact_runtime.vfe.router import RouterError, extract_cue, route
 from anyact_runtime.vfe.video import iter_frames, probe
 
-from .train_keypoints import load_split, pck
+from ..stages.train_keypoints import load_split, pck
 
 CLIPS = ("dlclive_dog_clip.avi", "sam2_dog_walkway.mp4", "cockatoo.mp4", "davis_blackswan.mp4")
 
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         if video.exists() and kp.exists():
             real[clip] = real_clip(heads, video, kp)
     lines = ["# Video feature extractor — evaluation\n",
-             "Command: `python -m anyact_training.eval_vfe` (`make eval-vfe`); heads run through onnxruntime "
+             "Command: `python -m anyact_training.eval.vfe` (`make eval-vfe`); heads run through onnxruntime "
              "as shipped (`models/vfe`).\n",
              "## Held-out synthetic renders (data/vfe/*_val.npz)\n",
              "| head | PCK@0.1 (visible keypoints) | visible keypoints | in-frame keypoints reported (conf >= 0.3) | "

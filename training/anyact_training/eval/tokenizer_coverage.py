@@ -1,6 +1,6 @@
 """How well the base's motion vocabulary covers motion it was never trained on.
 
-    python -m anyact_training.tokenizer_coverage --tokenizer runs/encoder/best.pt --tokenizer runs/tokenizer_ft/best.pt \
+    python -m anyact_training.eval.tokenizer_coverage --tokenizer runs/encoder/best.pt --tokenizer runs/tokenizer_ft/best.pt \
         --out results/tokenizer_coverage.md
 
 For each tokenizer checkpoint (an encoder trained against the shipped codebooks, with its
@@ -23,9 +23,9 @@ import torch
 
 from anyact_runtime.motion.features import FPS, features_to_motion, motion_to_features
 
-from .errors import TrainingError, run_main
-from .recover import graph_weights
-from .tokens import load_tokenizer
+from ..data.tokens import load_tokenizer
+from ..errors import TrainingError, run_main
+from ..models.recover import graph_weights
 
 HIPS = 1
 
@@ -55,11 +55,11 @@ def sets(processed: Path, hdm05: Path, per_class: int, seed: int) -> dict[str, l
     rng = np.random.default_rng(seed)
     bandai = [i for i, n in enumerate(names) if src.get(str(n)) == "bandai"]
     out["bandai val"] = [feats[starts[i]:starts[i] + lengths[i]] for i in rng.permutation(bandai)[:60]]
-    from .synth_motion import synthetic_takes
+    from ..synth.motion import synthetic_takes
     for t in synthetic_takes(seed + 1000, 2):
         out.setdefault(f"procedural {t.family}", []).append(motion_to_features(t.motion))
     if hdm05.exists():
-        from .ood_data import load_hdm05
+        from ..data.ood_data import load_hdm05
         by = defaultdict(list)
         for t in load_hdm05(hdm05):
             by[t["cls"]].append(t)
@@ -90,7 +90,7 @@ def main(argv=None) -> int:
         cols[str(ckpt)] = {k: np.mean([mpjpe(tok, ini["mean"], ini["std"], f) for f in v], axis=0).tolist()
                            for k, v in data.items()}
     lines = ["# Tokenizer coverage: reconstruction of motion the base never saw\n",
-             "Command: `python -m anyact_training.tokenizer_coverage " + " ".join(f"--tokenizer {c}" for c in cols)
+             "Command: `python -m anyact_training.eval.tokenizer_coverage " + " ".join(f"--tokenizer {c}" for c in cols)
              + f" --per-class {args.per_class}` (root-relative MPJPE of FK joints, mm; all 6 layers / base layer only).\n",
              "| set | takes | " + " | ".join(f"`{c}`" for c in cols) + " |", "|---|---|" + "---|" * len(cols)]
     for k in data:

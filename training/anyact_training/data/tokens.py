@@ -1,6 +1,6 @@
 """Token and text-vector caches for the generator (built from `make data` + the tokenizer).
 
-    python -m anyact_training.tokens --tokenizer runs/tokenizer/best.pt
+    python -m anyact_training.data.tokens --tokenizer runs/tokenizer/best.pt
 
 Writes data/tokens/{split}.npz (tokens (T, Q) int16 concatenated per take, starts, lengths,
 names, caption ids) and data/tokens/captions.npz (unique captions and their 384-d MiniLM
@@ -18,8 +18,8 @@ import torch
 
 from anyact_runtime.cue.layout import whole_tokens
 
-from .common import FeatureSet
-from .tokenizer import RVQVAE, TokenizerConfig
+from ..common import FeatureSet
+from ..models.tokenizer import RVQVAE, TokenizerConfig
 
 
 def load_tokenizer(path: Path) -> RVQVAE:

@@ -1,7 +1,7 @@
 """Motion evaluator: a content/style classifier used only to measure the generator honestly.
 
-    python -m anyact_training.evaluator train --out runs/evaluator     # ~ minutes on 2 cores
-    python -m anyact_training.evaluator eval-base                       # `make eval-base`
+    python -m anyact_training.models.evaluator train --out runs/evaluator     # ~ minutes on 2 cores
+    python -m anyact_training.models.evaluator eval-base                       # `make eval-base`
 
 eval-base generates one motion per val take from its first caption, at the take's length, with
 the shipped ONNX base generator (the runtime path), and prints: evaluator accuracy on the real
@@ -21,7 +21,7 @@ import torch.nn.functional as F
 
 from anyact_runtime.motion.features import FPS, motion_to_features
 
-from .common import FeatureSet, train_loop
+from ..common import FeatureSet, train_loop
 
 WINDOW = 160  # frames (8 s); longer takes are cropped, shorter ones padded with their last frame
 
@@ -175,8 +175,8 @@ def residual_check(args) -> int:
     (iv) all true layers. Prints root-aligned MPJPE (mm) of the FK joints for each."""
     from anyact_runtime.motion.features import features_to_motion
 
+    from ..data.tokens import load_tokenizer
     from .generator import ResidualTransformer, load_transformer
-    from .tokens import load_tokenizer
 
     torch.set_num_threads(args.threads)
     tok = load_tokenizer(args.runs / "tokenizer" / "best.pt")

@@ -1,8 +1,8 @@
 """Train a keypoint head (human COCO-17 or animal AP-10K) on the synthetic renders.
 
-    python -m anyact_training.synth_keypoints --processed data/processed --out data/vfe   # the images
-    python -m anyact_training.train_keypoints --kind human  [--steps 1500 --threads 1]
-    python -m anyact_training.train_keypoints --kind animal
+    python -m anyact_training.synth.keypoints --processed data/processed --out data/vfe   # the images
+    python -m anyact_training.stages.train_keypoints --kind human  [--steps 1500 --threads 1]
+    python -m anyact_training.stages.train_keypoints --kind animal
 
 Reads data/vfe/{kind}_{train,val}.npz (images (N, S, S, 3) uint8, keypoints (N, 17, 2) px,
 visible and in_frame (N, 17)); the heatmap targets are the in-frame keypoints (hidden ones
@@ -25,9 +25,9 @@ import torch.nn.functional as F
 from anyact_runtime.cue.keypoint_sets import FLIP_PAIRS, KEYPOINT_SETS
 from anyact_runtime.vfe.heads import decode_heatmaps
 
-from .common import train_loop
-from .errors import TrainingError, run_main
-from .keypoint_head import HeadConfig, KeypointNet, gaussian_targets, heatmap_loss
+from ..common import train_loop
+from ..errors import TrainingError, run_main
+from ..models.keypoint_head import HeadConfig, KeypointNet, gaussian_targets, heatmap_loss
 
 NEG_SHARE = 0.25
 
@@ -35,7 +35,7 @@ NEG_SHARE = 0.25
 def load_split(root: Path, kind: str, split: str) -> dict:
     path = root / f"{kind}_{split}.npz"
     if not path.exists():
-        raise TrainingError(f"{path} missing: run `python -m anyact_training.synth_keypoints` (make vfe-data)")
+        raise TrainingError(f"{path} missing: run `python -m anyact_training.synth.keypoints` (make vfe-data)")
     z = np.load(path)
     return {"images": z["images"], "keypoints": z["keypoints"].astype(np.float32), "visible": z["visible"].astype(bool),
             "in_frame": z["in_frame"].astype(bool)}

@@ -3,7 +3,7 @@
 Three parts, each reported per *family* and per method (a labelled run of a cue graph):
 
 (i) **HDM05 cut actions** (evaluation only, CC BY-SA 3.0; Müller et al. 2007, "Documentation
-    Mocap Database HDM05", CG-2007-2, Universität Bonn), read by ``anyact_training.ood_data.
+    Mocap Database HDM05", CG-2007-2, Universität Bonn), read by ``anyact_training.data.ood_data.
     load_hdm05`` from ``make ood-data`` output. Per class (= family) up to ``--takes`` takes
     (seeded, spread over the actors), each clipped to <= 10 s and filmed by ``--cameras`` seeded
     random cameras (``project_cue`` with the training augmentation off, as ``make eval`` makes
@@ -34,7 +34,7 @@ rendered into the markdown, so earlier runs ("before") stay beside the new one. 
 label replaces it. Needs numpy + onnxruntime only (no torch). With ``ANYACT_THREADS=N`` (or
 ``--threads N``) onnxruntime sessions get N intra-op threads.
 
-    python -m anyact_training.eval_ood --out results/condition_ood.md --label shipped-2026-12
+    python -m anyact_training.eval.ood --out results/condition_ood.md --label shipped-2026-12
 """
 from __future__ import annotations
 
@@ -620,9 +620,9 @@ def select_takes(takes: list[dict], n: int, rng: np.random.Generator) -> list[di
 
 def load_hdm05_takes(root: Path) -> list[dict]:
     try:
-        from .ood_data import load_hdm05
+        from ..data.ood_data import load_hdm05
     except ImportError as e:
-        raise ValueError(f"the HDM05 reader anyact_training.ood_data.load_hdm05 is not available ({e}); "
+        raise ValueError(f"the HDM05 reader anyact_training.data.ood_data.load_hdm05 is not available ({e}); "
                          f"skip this part with --parts authored") from None
     if not Path(root).exists():
         raise ValueError(f"HDM05 data not found at {root}: run `make ood-data` (or skip it with --parts authored)")
@@ -764,9 +764,9 @@ def render_markdown(store: dict) -> str:
     runs = store["runs"]
     labels = list(runs)
     lines = ["# Motion condition learning — out-of-distribution cues (issue 10 §4)", "",
-             "Written by `python -m anyact_training.eval_ood` (`make eval-ood`); one column per stored run "
+             "Written by `python -m anyact_training.eval.ood` (`make eval-ood`); one column per stored run "
              "(label), earlier runs kept beside later ones; the protocol is in the module docstring of "
-             "`training/anyact_training/eval_ood.py`. JD-Min ratio = mean JD-Min with the cue / mean JD-Min "
+             "`training/anyact_training/eval/ood.py`. JD-Min ratio = mean JD-Min with the cue / mean JD-Min "
              "of the text-only base with the same prompt, length and seeds (lower is better); rhythm = share "
              "of generations of periodic authored cases whose dominant frequency is within 10% of the known "
              "one; R-Jitter / R-FSR = cue / text-only; penetration = mean depth of the lowest foot joint "
@@ -931,7 +931,7 @@ def _csv(value: str | None, known, what: str, ap) -> list[str] | None:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m anyact_training.eval_ood", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m anyact_training.eval.ood", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("results/condition_ood.md"), help="markdown path; the .json goes beside it")
     ap.add_argument("--label", default="current", help="the name of this run's column (default: current)")
     ap.add_argument("--graph", type=Path, default=None,
@@ -1099,7 +1099,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
     if timing["cue_calls"]:
         timing["cue_s_per_10s_motion"] = timing["cue_s"] / (timing["cue_frames"] / FPS) * 10.0
     run = {
-        "command": "python -m anyact_training.eval_ood " + " ".join(shlex.quote(a) for a in args.argv),
+        "command": "python -m anyact_training.eval.ood " + " ".join(shlex.quote(a) for a in args.argv),
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "graph": str(args.graph) if args.graph else "models/condition (shipped)",
         "options": options, "refine": args.refine, "threads": args.threads or sessions.INTRA_OP_THREADS,

@@ -87,7 +87,7 @@ API
 ---
 :class:`SynthRenderer` (``human``, ``animal``, ``*_sample`` with more outputs, ``render_parts``),
 :func:`build_dataset`, :func:`render_animal_clip`, :func:`write_preview` and the CLI
-``python -m anyact_training.synth_keypoints --processed data/processed --out data/vfe``.
+``python -m anyact_training.synth.keypoints --processed data/processed --out data/vfe``.
 """
 from __future__ import annotations
 
@@ -1496,7 +1496,7 @@ class PoseSource:
     def __init__(self, processed: Path, split: str):
         from anyact_runtime.motion.features import features_to_motion
 
-        from .common import FeatureSet
+        from ..common import FeatureSet
         self._fs = FeatureSet(Path(processed), split)
         self._to_motion = features_to_motion
 
@@ -1708,7 +1708,7 @@ def write_preview(path: Path, processed: Path | None = None, n: int = 32, seed: 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m anyact_training.synth_keypoints", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m anyact_training.synth.keypoints", description=__doc__.split("\n")[0])
     ap.add_argument("--processed", type=Path, default=Path("data/processed"))
     ap.add_argument("--out", type=Path, default=Path("data/vfe"))
     ap.add_argument("--train", type=int, default=None, help=f"images per head (default {DEFAULT_TRAIN})")

@@ -1,6 +1,6 @@
 """Procedural human motion on the canonical skeleton (issue 10 §1): the families our mocap lacks.
 
-    from anyact_training.synth_motion import FAMILIES, make_take, synthetic_takes
+    from anyact_training.synth.motion import FAMILIES, make_take, synthetic_takes
     take = make_take("jumping_jacks", np.random.default_rng(0))     # -> SynthTake
     takes = synthetic_takes(seed=0, per_family=40)                  # deterministic for a seed
 

@@ -1,6 +1,6 @@
 """`make adapter-data`: the adapters' training pairs (motion tokens of the frozen base + conditions).
 
-    python -m anyact_training.adapter_data --data data/processed --encoder runs/encoder/best.pt --out data/adapter
+    python -m anyact_training.data.adapter_data --data data/processed --encoder runs/encoder/best.pt --out data/adapter
 
 For every take of every source of the data build (Bandai-Namco, CMU, ...) plus the procedural
 families of `synth_motion` (source "synthetic", train split only), and for the train split
@@ -34,9 +34,9 @@ from anyact_runtime.cue.layout import NUM_CUE_JOINTS, TOKEN_STRIDE, condition_ro
 from anyact_runtime.motion.features import FPS, HIPS, facing_angles, features_to_motion, motion_to_features
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
+from ..errors import TrainingError, run_main
+from ..models.recover import graph_weights
 from . import augment
-from .errors import TrainingError, run_main
-from .recover import graph_weights
 from .tokens import embed_texts, load_tokenizer
 
 CAPTIONS_PER_TAKE = 4
@@ -73,7 +73,7 @@ def source_takes(processed: Path, split: str, synthetic: int, seed: int):
         out.append((str(name), t.get("source", "bandai"), features_to_motion(feats[s:s + n].astype(np.float64), FPS),
                     list(t["captions"])))
     if split == "train" and synthetic > 0:
-        from .synth_motion import synthetic_takes
+        from ..synth.motion import synthetic_takes
         for st in synthetic_takes(seed, synthetic):
             out.append((st.name, "synthetic", st.motion, list(st.captions)))
     return out

@@ -1,11 +1,11 @@
 """Train the base generator: the masked transformer, the residual transformer, the length
 estimator (one stage per call; each resumes from runs/<stage>/last.pt).
 
-    python -m anyact_training.train_generator --stage mask     [--steps N]
-    python -m anyact_training.train_generator --stage residual [--steps N]
-    python -m anyact_training.train_generator --stage length   [--steps N]
+    python -m anyact_training.stages.train_generator --stage mask     [--steps N]
+    python -m anyact_training.stages.train_generator --stage residual [--steps N]
+    python -m anyact_training.stages.train_generator --stage length   [--steps N]
 
-Needs data/tokens (python -m anyact_training.tokens). Conditioning: one of the take's four
+Needs data/tokens (python -m anyact_training.data.tokens). Conditioning: one of the take's four
 captions at random; with probability 0.1 the text is dropped (drop flag 1 -> the zero vector,
 the explicit unconditional embedding used by guidance).
 """
@@ -19,8 +19,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .common import train_loop
-from .generator import LengthEstimator, MaskTransformer, ResidualTransformer, TransformerConfig, cosine_mask_ratio
+from ..common import train_loop
+from ..models.generator import LengthEstimator, MaskTransformer, ResidualTransformer, TransformerConfig, cosine_mask_ratio
 
 COND_DROP = 0.1
 

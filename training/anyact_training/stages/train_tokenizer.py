@@ -1,8 +1,8 @@
 """Train the RVQ-VAE motion tokenizer.
 
-    python -m anyact_training.train_tokenizer --data data/processed --out runs/tokenizer [--steps N]
+    python -m anyact_training.stages.train_tokenizer --data data/processed --out runs/tokenizer [--steps N]
 
-    python -m anyact_training.train_tokenizer --frozen-decoder models/base/decoder.onnx --out runs/encoder
+    python -m anyact_training.stages.train_tokenizer --frozen-decoder models/base/decoder.onnx --out runs/encoder
 
 Resumes from runs/tokenizer/last.pt if present. With `--frozen-decoder` only a new encoder is
 trained, against the shipped decoder and codebooks (`recover.decoder_from_onnx`), so that the
@@ -24,8 +24,8 @@ import torch.nn.functional as F
 
 from anyact_runtime.motion.features import SL_CONTACT, features_to_motion
 
-from .common import FeatureSet, train_loop
-from .tokenizer import RVQVAE, TokenizerConfig
+from ..common import FeatureSet, train_loop
+from ..models.tokenizer import RVQVAE, TokenizerConfig
 
 HIPS = 1
 FROZEN_COMMIT = 0.25  # commitment weight when the codebooks are fixed (--frozen-decoder)
@@ -74,7 +74,7 @@ def with_synthetic(train: FeatureSet, per_family: int, seed: int):
     """Train windows plus the procedural families (seed `seed`), and a held-out set of them (another seed)."""
     from anyact_runtime.motion.features import motion_to_features
 
-    from .synth_motion import synthetic_takes
+    from ..synth.motion import synthetic_takes
 
     def feats(s, n):
         return [((motion_to_features(t.motion) - train.mean) / train.std).astype(np.float32) for t in synthetic_takes(s, n)]
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     if args.frozen_decoder:
-        from .recover import decoder_from_onnx
+        from ..models.recover import decoder_from_onnx
         model, mean, std = decoder_from_onnx(args.frozen_decoder)
         cfg = model.c
         model.rvq.frozen = True

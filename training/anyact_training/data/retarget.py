@@ -1,4 +1,4 @@
-"""Retarget a :class:`~anyact_training.mocap_readers.SourceTake` (any rig) onto the 22-joint skeleton.
+"""Retarget a :class:`~anyact_training.data.mocap_readers.SourceTake` (any rig) onto the 22-joint skeleton.
 
     motion = retarget(read_bvh_take("02_01.bvh"))          # the rig is recognised by its joint names
     motion = retarget(read_asf_amc("HDM_bd.asf", "HDM_bd_squat1Reps_001_120.amc"), rig="asf31")

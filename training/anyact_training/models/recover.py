@@ -188,7 +188,7 @@ def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
     """The shipped 2D-LA (models/condition/mask_transformer_cue.onnx) as an Adapter on `base`."""
     from anyact_export.adapter import CueMaskGraph, export_cue_module
 
-    from .adapters import Adapter
+    from ..adapters.adapter import Adapter
     path = Path(path)
     adapter = Adapter(base, "local2d")
     wrapper = CueMaskGraph(MaskTransformer(base.c), adapter)

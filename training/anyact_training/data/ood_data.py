@@ -1,6 +1,6 @@
 """`make ood-data`: HDM05 cut actions retargeted onto our skeleton, for EVALUATION ONLY.
 
-    python -m anyact_training.ood_data --shared ../shared --out data
+    python -m anyact_training.data.ood_data --shared ../shared --out data
 
 HDM05 (M. Müller, T. Röder, M. Clausen, B. Eberhardt, B. Krüger, A. Weber, "Documentation Mocap
 Database HDM05", Technical report CG-2007-2, Universität Bonn, 2007; CC BY-SA 3.0) is never mixed
@@ -31,8 +31,8 @@ from anyact_runtime.errors import AnyActError
 from anyact_runtime.motion.features import FPS
 from anyact_runtime.motion.motion import Motion
 
-from .data import unpack_archive
-from .errors import TrainingError, run_main
+from ..errors import TrainingError, run_main
+from .build import unpack_archive
 from .mocap_readers import HDM05_FPS, longest_clean_run, read_asf, read_asf_amc
 from .retarget import ASF31_RIG, retarget
 

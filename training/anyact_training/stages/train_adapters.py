@@ -1,7 +1,7 @@
 """Motion condition learning: train the adapters on the frozen base masked transformer.
 
-    python -m anyact_training.train_adapters --stage 1                 # 3D-LA + 3D-GA, CE + 0.01 L_O
-    python -m anyact_training.train_adapters --stage 2                 # 2D-LA + 3D-GA (3D-LA frozen),
+    python -m anyact_training.stages.train_adapters --stage 1                 # 3D-LA + 3D-GA, CE + 0.01 L_O
+    python -m anyact_training.stages.train_adapters --stage 2                 # 2D-LA + 3D-GA (3D-LA frozen),
                                                                        # CE + 0.01 L_O + 10 L_3D
     ... --ablation no_l3d | no_ga | no_lo | ga_frozen                   # the ablations of `make eval`
 
@@ -28,11 +28,12 @@ import torch.nn.functional as F
 
 from anyact_runtime.cue.layout import GLOBAL_DIM, LOCAL2D_DIM, LOCAL3D_DIM, TOKEN_STRIDE
 
-from .adapters import Adapter, adapted_logits, alignment_loss, freeze, orthogonality_loss
-from .augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
-from .common import train_loop
-from .errors import TrainingError, run_main
-from .generator import MaskTransformer, load_transformer
+from ..adapters.adapter import Adapter, adapted_logits, freeze
+from ..common import train_loop
+from ..data.augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
+from ..errors import TrainingError, run_main
+from ..losses.adapter_losses import alignment_loss, orthogonality_loss
+from ..models.generator import MaskTransformer, load_transformer
 from .train_generator import TokenSet, corrupt
 
 CUE_DROP = 0.1
@@ -104,14 +105,14 @@ class ConditionSet(TokenSet):
 def load_base(path: Path) -> MaskTransformer:
     """The frozen base masked transformer: a shipped graph (.onnx, recovered exactly) or a checkpoint."""
     if Path(path).suffix == ".onnx":
-        from .recover import mask_transformer_from_onnx
+        from ..models.recover import mask_transformer_from_onnx
         return freeze(mask_transformer_from_onnx(Path(path)))
     return freeze(load_transformer(path, MaskTransformer))
 
 
 def warm_start(bundle: AdapterBundle, base: MaskTransformer, cue_graph: Path, stage: int) -> None:
     """Initialise the local adapter from the shipped 2D-LA (see the module docstring)."""
-    from .recover import cue_adapter_from_onnx
+    from ..models.recover import cue_adapter_from_onnx
     shipped = cue_adapter_from_onnx(cue_graph, base)
     if stage == 2:
         bundle.local.load_state_dict(shipped.state_dict())

@@ -2,7 +2,7 @@
 
 Each test take is projected by a seeded random camera (training augmentation off) into a cue;
 every method generates from the take's first caption (and the cue), with the same seed, through
-the same torch sampling loop (anyact_training.reference, identical to the runtime's numpy loop
+the same torch sampling loop (anyact_training.models.reference, identical to the runtime's numpy loop
 by the parity tests) and the tokenizer's decoder. Reported per method: JD-Min (100 views), and
 Jitter / FSR / FFL / FSD plus their ratios to method (a) (the R-metrics); and the rhythm check
 (dominant frequency of the generated sparse joints in the best JD view vs the cue's, within
@@ -14,7 +14,7 @@ stage 2; (g) 3D-LA fed ground-truth 3D (upper bound). The ablation protocol (`ma
 train-ablations`) is a short stage 2 from the one shared stage-1 run, so (c)-(f) compare with (b'),
 not with (b). Methods whose checkpoint is missing are reported as missing, never silently skipped.
 
-    python -m anyact_training.eval_condition [--takes 100] --out results/condition.md
+    python -m anyact_training.eval.condition [--takes 100] --out results/condition.md
 """
 from __future__ import annotations
 
@@ -34,10 +34,10 @@ from anyact_runtime.geometry.views import JD_VIEWS, orthographic_view_project
 from anyact_runtime.motion.features import FPS, features_to_motion
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
-from .common import FeatureSet
-from .reference import reference_tokens
-from .tokens import embed_texts
-from .train_adapters import AdapterBundle
+from ..common import FeatureSet
+from ..data.tokens import embed_texts
+from ..models.reference import reference_tokens
+from ..stages.train_adapters import AdapterBundle
 
 METHODS = {
     "a": ("text-only base", None),
@@ -57,7 +57,7 @@ NEUTRAL = "a person moves"
 def load_frozen_base(models: Path):
     """The frozen base (masked + residual transformers, decoder), recovered exactly from the
     shipped graphs (`recover.py`), and the feature mean / std the decoder works in."""
-    from .recover import decoder_from_onnx, mask_transformer_from_onnx, residual_transformer_from_onnx
+    from ..models.recover import decoder_from_onnx, mask_transformer_from_onnx, residual_transformer_from_onnx
     base = mask_transformer_from_onnx(models / "base" / "mask_transformer.onnx").eval()
     residual = residual_transformer_from_onnx(models / "base" / "residual_transformer.onnx").eval()
     tok, mean, std = decoder_from_onnx(models / "base" / "decoder.onnx")
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
         if run is None or key not in wanted:
             continue
         if run.startswith("onnx:"):
-            from .recover import cue_adapter_from_onnx
+            from ..models.recover import cue_adapter_from_onnx
             path = Path(run[5:])
             if not path.exists():
                 missing.append(f"({key}) {METHODS[key][0]}: {path} missing")
@@ -167,7 +167,7 @@ def main(argv=None) -> int:
     prompt_note = ("the take's first caption" if args.prompt == "caption"
                    else repr(NEUTRAL) + " for every method but (a_caption)")
     lines = ["# Motion condition learning — evaluation\n",
-             f"Command: `python -m anyact_training.eval_condition --takes {args.takes} --seed {args.seed}"
+             f"Command: `python -m anyact_training.eval.condition --takes {args.takes} --seed {args.seed}"
              f"{' --methods ' + args.methods if args.methods else ''}"
              f"{f' --cue-scale {args.cue_scale:g}' if args.cue_scale != 2 else ''}"
              f"{' --prompt neutral' if args.prompt == 'neutral' else ''}{f' --refine {args.refine:g}' if args.refine else ''}` "

@@ -9,7 +9,7 @@ frame by frame with the features:
                    every cue (`anyact_runtime.cue.cue.normalized`): 10 x 2 + mask (10)
 Derived from the shared data: git-ignored under data/, never committed.
 
-    python -m anyact_training.condition_data --data data/processed --out data/condition [--views 4]
+    python -m anyact_training.data.condition_data --data data/processed --out data/condition [--views 4]
 """
 from __future__ import annotations
 

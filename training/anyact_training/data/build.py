@@ -1,6 +1,6 @@
 """`make data`: the mocap sources -> canonical 20 fps features, split by take, captions.
 
-    python -m anyact_training.data --shared ../shared --out data [--sources bandai,cmu]
+    python -m anyact_training.data.build --shared ../shared --out data [--sources bandai,cmu]
 
 Sources (:data:`SOURCES`; each take's manifest entry names its ``source``):
   bandai  Bandai-Namco Research Motion Dataset 1 + 2, BVH on our skeleton; captions from the
@@ -48,8 +48,8 @@ from anyact_runtime.errors import AnyActError
 from anyact_runtime.motion.features import FEATURE_DIM, FPS, motion_to_features
 from anyact_runtime.motion.motion import Motion
 
+from ..errors import TrainingError, run_main
 from .captions import CONTENT, STYLE, captions, cmu_captions
-from .errors import TrainingError, run_main
 
 ARCHIVES = ("bandai-namco-research-motiondataset-1.tar.xz", "bandai-namco-research-motiondataset-2.tar.xz")
 BANDAI_DIR = "dataset"                       # the Bandai archives' top folder inside data/raw

@@ -1,7 +1,7 @@
 """Make the shipped demo input: a procedurally animated kangaroo-like rig hopping, rendered by
 the project's own code (pyrender), and the keypoint file a user would click for it.
 
-    python -m anyact_training.demo_clip --out examples      # = make demo-clip
+    python -m anyact_training.synth.demo_clip --out examples      # = make demo-clip
 
 Writes ``examples/demo_kangaroo.mp4`` and ``examples/demo_kangaroo_keypoints.json``: keyframes
 every ``--every`` seconds whose points are the rig's true AP-10K keypoints mapped to the 10 cue
@@ -22,7 +22,7 @@ from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 
 
 def make(out: Path, seconds: float = 5.0, fps: float = 20.0, every: float = 0.5, seed: int = 3) -> dict:
-    from .synth_keypoints import render_animal_clip
+    from .keypoints import render_animal_clip
 
     out.mkdir(parents=True, exist_ok=True)
     clip = render_animal_clip(out / "demo_kangaroo.mp4", species="kangaroo", seconds=seconds, fps=fps,
@@ -39,7 +39,7 @@ def make(out: Path, seconds: float = 5.0, fps: float = 20.0, every: float = 0.5,
                for n, (x, y), c in zip(CUE_JOINT_NAMES, joints[f], conf[f]) if c >= 0.5}
         if pts:
             keyframes.append({"frame": f, "points": pts})
-    doc = {"comment": "the true keypoints of the rendered rig on every keyframe (python -m anyact_training.demo_clip)",
+    doc = {"comment": "the true keypoints of the rendered rig on every keyframe (python -m anyact_training.synth.demo_clip)",
            "keyframes": keyframes}
     (out / "demo_kangaroo_keypoints.json").write_text(json.dumps(doc, indent=1) + "\n")
     return {"clip": str(clip.get("path", out / "demo_kangaroo.mp4")), "frames": len(kp), "keyframes": len(keyframes)}
