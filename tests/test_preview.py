@@ -16,6 +16,8 @@ from anyact_runtime.errors import AnyActError
 from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.motion.motion import Motion
 from anyact_runtime.render import preview as pv
+from anyact_runtime.render.backends import import_pyrender
+from anyact_runtime.render.scene import Ground
 from anyact_runtime.render.writers import open_writer
 
 SIZE = (160, 120)
@@ -112,7 +114,7 @@ def walker() -> Motion:
 @pytest.fixture(scope="module")
 def gl_ok() -> bool:
     try:
-        pyrender, _ = pv._import_pyrender()
+        pyrender, _ = import_pyrender()
         r = pyrender.OffscreenRenderer(16, 16)
         r.delete()
         return True
@@ -162,7 +164,7 @@ def test_backend_writes_video_with_body_and_following_camera(tmp_path, walker, b
     # an empty scene (ground and shadows only, same camera) has no limb-coloured pixel
     pts = pv.sample_points(pv.body_points(walker), walker.fps, np.arange(20) / 20.0)
     cam = pv.FollowCamera(pts, 20.0, SIZE)
-    empty = pv._Ground(cam).draw(0, pts[0])
+    empty = Ground(cam).draw(0, pts[0])
     assert body_mask(empty).sum() == 0
     assert np.abs(frames[0].astype(int) - empty.astype(int)).max(axis=2).__gt__(40).sum() > 0.02 * SIZE[0] * SIZE[1]
 

@@ -5,7 +5,7 @@
   training's time warps use it.
 * ``ends="extrapolate"``: the ends are padded by point reflection (``2 x[0] - x[i]``), so a steady
   drift is followed exactly up to the last frame (no lag at the ends). The preview's follow camera
-  (:class:`~anyact_runtime.render.preview.FollowCamera`) uses it.
+  (:class:`~anyact_runtime.render.scene.FollowCamera`) uses it.
 """
 from __future__ import annotations
 

@@ -80,7 +80,7 @@ All parts of a figure are merged into one pyrender primitive per material slot (
 hard / occluder), which keeps a render at ~7 ms; a 128 x 128 sample costs ~20-26 ms on one CPU
 core in all (geometry, render, background, degradations), i.e. the default build of 2 x (6000 +
 600) images takes ~5-6 minutes. Under OSMesa pyrender's shader-program cache never hits (see
-:func:`anyact_runtime.render.preview.memoize_programs`, fixed on our renderer instance) and RGBA read-back is unavailable,
+:func:`anyact_runtime.render.backends.memoize_programs`, fixed on our renderer instance) and RGBA read-back is unavailable,
 so the figure mask is always taken from the depth buffer.
 
 API
@@ -109,7 +109,7 @@ import numpy as np
 from anyact_runtime.cue.keypoint_sets import AP10K, COCO17
 from anyact_runtime.motion.rotations import axis_angle_matrix, cross3, frame_from_lateral_up, frame_from_z, unit_vector
 from anyact_runtime.motion.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
-from anyact_runtime.render.preview import memoize_programs
+from anyact_runtime.render.backends import memoize_programs
 
 __all__ = ["SynthRenderer", "Sample", "Camera", "Part", "Figure", "SPECIES", "build_dataset",
            "render_animal_clip", "write_preview", "human_figure", "animal_figure", "look_at_camera",
