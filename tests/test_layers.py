@@ -67,7 +67,8 @@ LAYERS: list[tuple[str, set[str]]] = [
 # (importer, imported) edges of anyact_runtime that break the layers or close a cycle, as of today
 KNOWN_LAYER_EXCEPTIONS = {
     # Motion.render() imports preview.render lazily, and preview imports Motion: motion -> render,
-    # and the only cycle in the graph. issue 12 §2 restructure removes this
+    # and the only cycle in the graph; kept because Motion.render() is the documented API (the
+    # import is lazy, so importing motion never loads the renderer)
     ("anyact_runtime.motion.motion", "anyact_runtime.render.preview"),
 }
 
