@@ -300,3 +300,20 @@ def test_condition_layout_matches_the_shipped_models():
     assert cue_input[-1] == LOCAL2D_DIM
     rows = condition_rows(np.ones((3, 10, 2), np.float32), np.zeros((3, 10), bool))
     assert rows.shape == (3, LOCAL2D_DIM) and (rows[:, :20] == 1).all() and (rows[:, 20:] == 0).all()
+
+
+def test_shipped_cards_read_through_their_types():
+    # issue 12 §3: the runtime parses every model card in one place (anyact_runtime.cards)
+    from anyact_runtime.cards import BaseCard, BlazePoseCard, HeadCard, TextEncoderCard
+    from anyact_runtime.resources import models_dir
+
+    base = BaseCard.load(models_dir() / "base" / "base.json")
+    assert (base.num_codes, base.num_quantizers, base.max_tokens, base.downsample) == (512, 6, 50, 4)
+    assert 0 <= base.residual_layers <= base.num_quantizers - 1 and base.raw["config"]["num_codes"] == 512
+    for kind in ("human", "animal"):
+        head = HeadCard.load(models_dir() / "vfe" / f"{kind}.json")
+        assert head.input_size > 0 and head.stride > 0 and len(head.keypoints) == 17
+    assert isinstance(BlazePoseCard.load(models_dir() / "vfe" / "blazepose.json").coco17_names, tuple)
+    assert TextEncoderCard.load(models_dir() / "text_encoder" / "text_encoder.json").max_length == 128
+    with pytest.raises(KeyError):
+        BaseCard.from_dict({"config": {}})

@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     motion = features_to_motion(feats, FPS)
     tmp = Path(tempfile.mkdtemp()) / "bench.bvh"
     t_bvh, _ = timed(lambda: motion.save_bvh(tmp), args.repeats)
-    c = TransformerConfig(**gen.card["config"]["transformer"])
+    c = TransformerConfig(**gen.card.raw["config"]["transformer"])
     mask, res = MaskTransformer(c).eval(), ResidualTransformer(c).eval()
     layers = gen.default_residual_layers
 

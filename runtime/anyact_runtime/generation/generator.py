@@ -30,12 +30,12 @@ like K = 1 does (so K = 1 is the plain draw and every K >= 2 contains it), candi
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..cards import BaseCard
 from ..errors import AnyActError
 from ..motion.features import FPS, features_to_motion
 from ..motion.motion import Motion
@@ -103,14 +103,13 @@ class BaseGenerator:
         card_path = self.dir / "base.json"
         if not card_path.is_file():
             raise AnyActError(f"base generator not found: {card_path} is missing (run `make export`)")
-        self.card = json.loads(card_path.read_text())
-        cfg = self.card["config"]
-        self.num_codes = int(cfg["num_codes"])
-        self.num_quantizers = int(cfg["num_quantizers"])
-        self.max_tokens = int(cfg["max_tokens"])
-        self.downsample = int(cfg["downsample"])
+        self.card = BaseCard.load(card_path)
+        self.num_codes = self.card.num_codes
+        self.num_quantizers = self.card.num_quantizers
+        self.max_tokens = self.card.max_tokens
+        self.downsample = self.card.downsample
         self.mask_id = self.num_codes
-        self.default_residual_layers = int(self.card.get("sampling", {}).get("residual_layers", self.num_quantizers - 1))
+        self.default_residual_layers = self.card.residual_layers
         self.mask = session(self.dir / "mask_transformer.onnx")
         self.residual = session(self.dir / "residual_transformer.onnx")
         self.decoder = session(self.dir / "decoder.onnx")

@@ -38,7 +38,6 @@ Prompt rules (:class:`TextEncoder`)
 """
 from __future__ import annotations
 
-import json
 import re
 import unicodedata
 import warnings
@@ -47,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cards import TextEncoderCard
 from ..errors import AnyActError
 from ..resources import model_path
 from ..sessions import session
@@ -339,12 +339,10 @@ class TextEncoder:
             if not p.is_file():
                 raise AnyActError(f"text encoder file missing: {p} "
                                   "(run `python -m anyact_export.text_encoder --out models/text_encoder`)")
-        self.card: dict = {}
         card = self.model_dir / CARD_NAME
-        if card.is_file():
-            self.card = json.loads(card.read_text(encoding="utf-8"))
+        self.card = TextEncoderCard.load(card) if card.is_file() else TextEncoderCard.from_dict({})
         if max_length is None:
-            max_length = int(self.card.get("max_length", MAX_LENGTH))
+            max_length = MAX_LENGTH if self.card.max_length is None else self.card.max_length
         self.tokenizer = WordPieceTokenizer(vocab, max_length=max_length)
         self.session = session(graph)
         self._inputs = {i.name for i in self.session.get_inputs()}

@@ -26,13 +26,13 @@ keypoint's confidence is ``sigmoid(visibility) * presence score``.
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from ..cards import BlazePoseCard
 from ..resources import models_dir
 from ..sessions import session
 from .heads import HeadError
@@ -110,10 +110,10 @@ class BlazePoseHead:
         graph, card = d / "blazepose.onnx", d / "blazepose.json"
         if not graph.is_file() or not card.is_file():
             raise HeadError(f"the BlazePose graph is missing: {graph} and {card} (run `make blazepose`)")
-        self.card = json.loads(card.read_text())
+        self.card = BlazePoseCard.load(card)
         self.sess = session(graph)
         self.first_box = first_box
-        self.names = tuple(self.card.get("coco17_names", ()))
+        self.names = self.card.coco17_names
         self.last_presence = 0.0
 
     @staticmethod

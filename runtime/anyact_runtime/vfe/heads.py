@@ -18,7 +18,6 @@ becomes the mask (``threshold``).
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..cards import HeadCard
 from ..cue.keypoint_sets import KEYPOINT_SETS, to_cue
 from ..errors import AnyActError
 from ..resources import models_dir
@@ -90,10 +90,10 @@ class KeypointHead:
         if not graph.is_file() or not card.is_file():
             raise HeadError(f"the {kind} keypoint head is missing: {graph} and {card} (run `make export-vfe`)")
         self.kind = kind
-        self.card = json.loads(card.read_text())
-        self.size = int(self.card["input_size"])
-        self.stride = float(self.card["stride"])
-        self.names = tuple(self.card["keypoints"])
+        self.card = HeadCard.load(card)
+        self.size = self.card.input_size
+        self.stride = self.card.stride
+        self.names = self.card.keypoints
         if self.names != KEYPOINT_SETS[kind]:
             raise HeadError(f"{card}: keypoint names do not match the {kind} set {KEYPOINT_SETS[kind]}")
         self.sess = session(graph)

@@ -19,13 +19,13 @@ must agree within 1e-4 (`check_parity`), else an error says so.
 """
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from anyact_runtime.cards import BaseCard
 from anyact_runtime.cue.layout import LOCAL2D_DIM, TOKEN_STRIDE
 from anyact_runtime.errors import AnyActError
 
@@ -116,7 +116,7 @@ def _load(module: torch.nn.Module, export, shipped: Path, prefix: str = "") -> t
 
 
 def base_config(models: Path = Path("models")) -> tuple[TransformerConfig, TokenizerConfig]:
-    card = json.loads((Path(models) / "base" / "base.json").read_text())
+    card = BaseCard.load(Path(models) / "base" / "base.json").raw
     return TransformerConfig(**card["config"]["transformer"]), TokenizerConfig(**card["config"]["tokenizer"])
 
 
