@@ -10,11 +10,11 @@ export HF_HUB_OFFLINE := 1
 
 .PHONY: demo test data bench clean-data
 
-# Runtime-only environment (numpy + onnxruntime + opencv).
+# Runtime environment (numpy + onnxruntime + opencv) and the server's ASGI stack (the [server] extra).
 $(VENV)/.runtime: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e .
+	$(PY) -m pip install -q -e '.[server]'
 	touch $@
 
 # Full environment: torch (CPU build, pinned) first so nothing pulls a CUDA build, then extras.
@@ -22,7 +22,7 @@ $(VENV)/.full: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[train,test]'
+	$(PY) -m pip install -q -e '.[train,test,server]'
 	touch $@ $(VENV)/.runtime
 
 demo: $(VENV)/.runtime

@@ -127,7 +127,7 @@ def read_manifest(path: str | Path) -> list[tuple[int, dict | str]]:
 
 def check_row(row, base: Path, max_seconds: float | None, min_seconds: float | None) -> dict:
     """The row -> a run spec (absolute paths, checked options); RowError names what is wrong."""
-    from .server.multipart import HttpError
+    from .server.errors import HttpError
     from .server.validate import check_options, check_text
     if not isinstance(row, dict):
         raise RowError(f"not a JSON object: {str(row)[:200]}")

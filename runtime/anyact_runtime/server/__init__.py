@@ -1,8 +1,9 @@
 """``anyact serve``: a CPU batch server around the one runtime core.
 
-HTTP (standard library) on 127.0.0.1 by default; jobs persist in SQLite (WAL) + files under
-``--data``; worker processes (spawn) hold the ONNX sessions and run the jobs. See
-``docs/server.md`` and ``GET /api``.
+HTTP on an ASGI stack (Starlette + uvicorn + python-multipart: the ``[server]`` extra) on
+127.0.0.1 by default; jobs persist in SQLite (WAL) + files under ``--data``; worker processes
+(spawn) hold the ONNX sessions and run the jobs. See ``docs/server.md`` and ``GET /api``.
+This module and the flags need no extra; :func:`run` checks for it first.
 
 Wiring into the main CLI::
 
@@ -17,7 +18,10 @@ import argparse
 import os
 import sys
 
-__all__ = ["add_cli", "add_arguments", "run", "main", "settings_from_args", "default_workers"]
+__all__ = ["add_cli", "add_arguments", "run", "main", "settings_from_args", "default_workers", "require_extra"]
+
+# the [server] extra: distribution -> module (pinned in pyproject.toml)
+EXTRA_MODULES = {"starlette": "starlette", "uvicorn": "uvicorn", "python-multipart": "python_multipart"}
 
 
 def default_workers() -> int:
@@ -71,8 +75,24 @@ def _token(args) -> str | None:
     return os.environ.get("ANYACT_SERVER_TOKEN") or None
 
 
+def require_extra() -> None:
+    """Raise ValueError naming ``pip install 'anyact[server]'`` when the HTTP stack is missing."""
+    import importlib.util
+    missing = []
+    for dist, mod in EXTRA_MODULES.items():
+        try:
+            found = importlib.util.find_spec(mod) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            missing.append(dist)
+    if missing:
+        raise ValueError(f"the server needs the [server] extra ({', '.join(missing)} not installed): "
+                         f"pip install 'anyact[server]'")
+
+
 def settings_from_args(args):
-    from .app import Settings
+    from .settings import Settings
     g = lambda name, default: getattr(args, name, default)  # noqa: E731
     return Settings(host=args.host, port=args.port, workers=args.workers, queue=args.queue, data=args.data,
                     job_timeout=args.job_timeout, max_upload_mb=args.max_upload_mb, max_seconds=args.max_seconds,
@@ -88,9 +108,10 @@ def run(args) -> None:
     """Run the server until SIGINT/SIGTERM (the ``func`` of ``anyact serve``). A bad flag, a
     data directory in use by another server or a port that cannot be bound raise ValueError
     (the CLI prints it and exits 2)."""
-    from .app import serve
     settings = settings_from_args(args)
     settings.check()
+    require_extra()
+    from .app import serve
     try:
         serve(settings)
     except RuntimeError as e:

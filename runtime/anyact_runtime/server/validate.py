@@ -1,5 +1,5 @@
 """Checking what a client sends before a job is accepted: options, JSON text, file names,
-uploaded videos, cues and keypoints. Every problem is an :class:`~.multipart.HttpError` (4xx)
+uploaded videos, cues and keypoints. Every problem is an :class:`~.errors.HttpError` (4xx)
 whose message names the field and what is wrong; runtime errors are re-worded without the
 server's paths."""
 from __future__ import annotations
@@ -11,7 +11,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from .multipart import HttpError
+from .errors import HttpError
 
 MAX_TEXT_BYTES = 2000
 MAX_OPTIONS_BYTES = 64 * 1024
