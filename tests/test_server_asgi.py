@@ -20,9 +20,9 @@ import socket
 import subprocess
 import sys
 import time
-import tomllib
 
 import pytest
+import tomllib
 
 from tests.test_server import ROOT, ServerProcess
 
