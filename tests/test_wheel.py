@@ -1,7 +1,8 @@
 """The product installs like a library: the wheel holds the models and the demo example, fits in
 100 MB, and, installed into a fresh virtual environment (no system site-packages, the checkout
 off sys.path, cwd a temporary folder), `anyact generate`, `generate(video=...)` on the shipped
-demo clip and `anyact serve --help` work. Also the resolver (anyact_runtime.resources) itself.
+demo clip and `anyact serve --help` work (and `anyact serve` itself, without the
+`[server]` extra, exits 2 naming it). Also the resolver (anyact_runtime.resources) itself.
 
 The fresh environment gets the wheel's runtime dependencies from this test's own environment:
 their installed files are linked (or copied) in, with their metadata, and then pip installs the
@@ -235,6 +236,11 @@ def test_installed_cli_generates(installed):
     text = (work / "a.bvh").read_text()
     assert text.startswith("HIERARCHY") and "MOTION" in text
     assert "usage" in _run("serve_help_s", [str(bin_ / "anyact"), "serve", "--help"], installed).lower()
+    # installed without the [server] extra: `anyact serve` names it and exits 2
+    _, _, _, env, _, _ = installed
+    out = subprocess.run([str(bin_ / "anyact"), "serve", "--port", "0", "--data", "srv"], capture_output=True,
+                         text=True, env=env, cwd=str(work), timeout=120)
+    assert out.returncode == 2 and "pip install 'anyact[server]'" in out.stderr, (out.stdout, out.stderr)
 
 
 @pytest.mark.slow
