@@ -192,3 +192,19 @@ def test_expect_100_continue(srv):
         s.close()
     (status, body), = _answers(buf)
     assert status == 202, body
+
+
+def test_download_ranges(srv):
+    """Starlette's FileResponse serves the ranges; the ones it would refuse in plain text are JSON 416."""
+    status, body, _ = srv.json("POST", "/jobs", json.dumps({"text": "a person jumps", "options": {"seconds": 1.2}})
+                               .encode(), {"Content-Type": "application/json"})
+    assert status == 202, body
+    assert srv.wait_job(body["id"], timeout=90)["status"] == "done"
+    url = f"/jobs/{body['id']}/result.bvh"
+    status, hdrs, data = srv.request("GET", url)
+    size = len(data)
+    status, hdrs, part = srv.request("GET", url, headers={"Range": "bytes=-4"})
+    assert status == 206 and part == data[-4:] and hdrs["content-range"] == f"bytes {size - 4}-{size - 1}/{size}"
+    for bad in ("bytes=abc", "items=0-1", "bytes=9-2", f"bytes={size}-"):
+        status, obj, hdrs = srv.json("GET", url, headers={"Range": bad})
+        assert status == 416 and "Range" in obj["error"] and hdrs["content-range"] == f"bytes */{size}", (bad, obj)

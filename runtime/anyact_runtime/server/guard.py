@@ -2,9 +2,10 @@
 
 uvicorn (``--http h11``) parses the requests, closes idle keep-alive connections
 (``timeout_keep_alive`` = ``--header-timeout``), bounds a request head still arriving
-(``h11_max_incomplete_event_size``) and the number of connections and tasks (``limit_concurrency``, a backstop here). What it lacks,
-added by :class:`GuardedH11Protocol` (a subclass: the ``http`` protocol class of the uvicorn
-config, pinned with uvicorn's version in the ``[server]`` extra):
+(``h11_max_incomplete_event_size``) and the number of connections and tasks
+(``limit_concurrency``, a backstop here). What it lacks, added by :class:`GuardedH11Protocol`
+(a subclass: the ``http`` protocol class of the uvicorn config, pinned with uvicorn's version in
+the ``[server]`` extra):
 
 * **deadlines that a dripped byte cannot reset**: a request head must arrive within
   ``--header-timeout`` of when the server started waiting for it (408, or a silent close for an

@@ -273,12 +273,27 @@ def download(request: Request) -> Response:
                 "result.bvh": "the result file is missing on disk"}.get(name, "a preview was not rendered "
                                                                               "(options.preview) or is unavailable")
         raise HttpError(404, f"job {job_id} has no {name}: {hint}; it has {', '.join(files) or 'no files'}")
+    _check_range(request.headers.get("range"), path.stat().st_size)
     ctype = DOWNLOADS[name]
     inline = ctype.startswith(("video/", "image/"))
     # Starlette's FileResponse: Content-Length, HEAD and (single or multiple) Range requests
     return FileResponse(path, media_type=ctype, filename=f"anyact-{job_id[:8]}-{name}",
                         content_disposition_type="inline" if inline else "attachment",
                         headers={"X-Content-Type-Options": "nosniff"})
+
+
+def _check_range(rng: str | None, size: int) -> None:
+    """A ``Range`` that FileResponse would refuse in plain text: 416 in JSON instead."""
+    if rng is None:
+        return
+    m = re.fullmatch(r"\s*bytes=((?:\d{0,18}-\d{0,18})(?:\s*,\s*\d{0,18}-\d{0,18})*)\s*", rng)
+    specs = [r.strip().split("-") for r in m.group(1).split(",")] if m else []
+    if not specs or any(not a and not b for a, b in specs) or any(a and b and int(a) > int(b) for a, b in specs):
+        raise HttpError(416, f"unsupported Range {rng[:60]!r} (give 'bytes=a-b' ranges)",
+                        headers={"Content-Range": f"bytes */{size}"})
+    if all(a and int(a) >= size for a, _ in specs):
+        raise HttpError(416, f"Range {rng[:60]!r} is outside the file ({size} bytes)",
+                        headers={"Content-Range": f"bytes */{size}"})
 
 
 def _qint(query: dict, name: str, default: int, lo: int, hi: int) -> int:
