@@ -73,10 +73,7 @@ KNOWN_LAYER_EXCEPTIONS = {
 }
 
 # ---- (d) reaching into a private name of another module, as of today: (file, module, name) -------
-KNOWN_PRIVATE = {
-    # the worker drops the generator's cached default instance after warming it
-    ("runtime/anyact_runtime/server/worker.py", "anyact_runtime.generation.generator", "_default"),
-}
+KNOWN_PRIVATE: set[tuple[str, str, str]] = set()
 
 
 # ---- the reader ----------------------------------------------------------------------------------

@@ -405,9 +405,11 @@ class BaseGenerator:
 _default: BaseGenerator | None = None
 
 
-def default_generator() -> BaseGenerator:
+def default_generator(reload: bool = False) -> BaseGenerator:
+    """The process-wide generator (created on first use); ``reload=True`` drops the cached one and
+    builds it again, e.g. after the cue adapter's graph appeared in the models folder."""
     global _default
-    if _default is None:
+    if _default is None or reload:
         _default = BaseGenerator()
     return _default
 

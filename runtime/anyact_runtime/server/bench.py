@@ -83,7 +83,7 @@ def bench_server(n_jobs: int = 10, workers: int | None = None, seconds: float = 
                 ids.append(json.loads(body)["id"])
             pending = set(ids)
             while pending:  # one listing request per poll, not one per job
-                _, body = _request(port, "GET", f"/jobs?limit=200")
+                _, body = _request(port, "GET", "/jobs?limit=200")
                 for j in json.loads(body)["jobs"]:
                     if j["id"] in pending and j["status"] in ("failed", "cancelled"):
                         raise RuntimeError(f"bench: job {j['id']} {j['status']}: {j.get('message')}")
@@ -377,7 +377,6 @@ def bench_batch(n_jobs: int = 20, workers: int | None = None) -> dict:
         except ImportError:
             out["ray_s"] = None
         else:
-            import ray
             os.environ.setdefault("RAY_worker_niceness", "0")  # as `anyact batch --ray` starts a local Ray
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
             try:

@@ -19,8 +19,8 @@ import os
 import sqlite3
 import threading
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Callable, Iterable
 
 STATUSES = ("queued", "running", "done", "failed", "cancelled")
 FINAL = ("done", "failed", "cancelled")
@@ -94,10 +94,10 @@ class JobStore:
         self.db.row_factory = sqlite3.Row
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=FULL")
-        self.db.execute("PRAGMA busy_timeout=%d" % int(timeout * 1000))
+        self.db.execute(f"PRAGMA busy_timeout={int(timeout * 1000)}")
 
     @classmethod
-    def create(cls, path: str | Path) -> "JobStore":
+    def create(cls, path: str | Path) -> JobStore:
         store = cls(path)
         with store._lock:
             store.db.executescript(SCHEMA)

@@ -77,8 +77,7 @@ def _fresh_generator():
     from ..generation import generator as gen
     g = gen.default_generator()
     if g.cue is None and (g.cue_dir / "mask_transformer_cue.onnx").is_file():
-        gen._default = None
-        g = gen.default_generator()
+        g = gen.default_generator(reload=True)
     return g
 
 
@@ -143,7 +142,7 @@ class _JobProgress:
     """The runtime's progress protocol (``with p.stage(name, total) as tick: tick(n)``; also a
     plain ``p(n)`` callable) -> the job's progress in [lo, hi], and a cancellation checkpoint."""
 
-    def __init__(self, hb: "_Heartbeat", lo: float, hi: float, total: int | None = None):
+    def __init__(self, hb: _Heartbeat, lo: float, hi: float, total: int | None = None):
         self.hb, self.lo, self.hi, self.total, self.done = hb, lo, hi, total, 0
 
     def _tick(self, n=1, total=None):
