@@ -86,6 +86,7 @@ far any error can travel (tracks are blended towards each keyframe).
 """
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import time
 from dataclasses import dataclass
@@ -456,6 +457,24 @@ class _Patch(_LK):
             a = max(a, self.appearance(gray, pt, state.recent[j]))
         return a
 
+    def scores(self, gray: np.ndarray, pts: np.ndarray, state: _PatchState, js: np.ndarray) -> np.ndarray:
+        """:meth:`score` of the joints ``js`` at ``pts`` (K, 2), the patches of all of them cut
+        and normalised at once."""
+        out = np.ones(len(js))
+        if len(js) == 0:
+            return out
+        s, m = self.p.ncc_patch, self.p.ncc_search
+        regions = np.stack([self.patch(gray, q, s + 2 * m) for q in pts])
+        win = np.lib.stride_tricks.sliding_window_view(regions, (s, s), axis=(1, 2))
+        unit = _unit_rows(win.reshape(-1, s * s)).reshape(len(js), -1, s * s)
+        for k, j in enumerate(js):
+            a = 1.0 if state.templates[j] is None else float((state.templates[j] @ unit[k].T).max())
+            state.kf_score[j] = a
+            if state.recent[j] is not None:
+                a = max(a, float((state.recent[j] @ unit[k].T).max()))
+            out[k] = a
+        return out
+
     def anchor(self, state: _PatchState, j: int, gray: np.ndarray, pt: np.ndarray) -> None:
         super().anchor(state, j, gray, pt)
         state.conf[j] = 1.0
@@ -468,7 +487,8 @@ class _Patch(_LK):
     # ---- one point's patch ---------------------------------------------------------------------
     def _patch_step(self, img0, img1, p0: np.ndarray, shift: np.ndarray, r: np.ndarray):
         """Median flow of every point's grid of features: (new positions (K, 2), good share (K,),
-        residual (K,)) for the plain and the predicted hypothesis, the better one per point."""
+        residual (K,)) for the plain and the predicted hypothesis, the better one per point.
+        The medians are taken for all points at once (no Python loop over features)."""
         p = self.p
         k, g = len(p0), len(self.grid)
         feats = (p0[:, None, :] + self.grid[None] * r[:, None, None]).reshape(-1, 2)
@@ -476,29 +496,42 @@ class _Patch(_LK):
         hyps = [(None, p.max_level, p.patch_win)]
         if np.any(np.linalg.norm(shift, axis=1) > p.pred_min):
             hyps.append((np.repeat(shift, g, axis=0), max(1, p.pred_level), p.pred_win))
+        refs: dict[int, np.ndarray] = {}
         for guess, level, win in hyps:
             f1, ok = self._lk(img0, img1, feats, None if guess is None else feats + guess, level, win)
-            back, okb = self._lk(img1, img0, f1, None if guess is None else f1 - guess, level, win)
+            back = np.full_like(f1, np.nan)
+            okb = np.zeros(len(f1), bool)
+            fi = np.flatnonzero(ok)   # only the features that went forward come back
+            if fi.size:
+                back[fi], okb[fi] = self._lk(img1, img0, f1[fi], None if guess is None else f1[fi] - guess[fi],
+                                             level, win)
             fb = np.where(ok & okb, np.linalg.norm(back - feats, axis=1), np.inf).reshape(k, g)
             disp = (f1 - feats).reshape(k, g, 2)
             good = fb <= p.feature_fb
-            for i in range(k):
-                gi = good[i]
-                n = int(gi.sum())
-                if n < p.min_good:
-                    continue
-                # median-flow: the better half by forward-backward error, centre-weighted median
-                sel = gi & (fb[i] <= np.median(fb[i][gi]))
-                w = self.gw[sel]
-                cands = [np.array([_weighted_median(disp[i, sel, 0], w), _weighted_median(disp[i, sel, 1], w)])]
-                if gi[self.centre]:  # the point's own track: wins where the patch is half background
+            n = good.sum(1)
+            rows = np.flatnonzero(n >= p.min_good)
+            if rows.size == 0:
+                continue
+            # median-flow: the better half by forward-backward error, centre-weighted median
+            srt = np.sort(np.where(good[rows], fb[rows], np.inf), axis=1)
+            nr = n[rows]
+            lo = srt[np.arange(len(rows)), (nr - 1) // 2]
+            hi = srt[np.arange(len(rows)), nr // 2]
+            med = np.where(nr % 2 == 1, lo, np.mean(np.stack([lo, hi]), axis=0))
+            sel = good[rows] & (fb[rows] <= med[:, None])
+            w = np.where(sel, self.gw[None], 0.0)
+            dm = np.stack([_weighted_medians(disp[rows, :, d], w) for d in (0, 1)], axis=1)
+            for ii, i in enumerate(rows):
+                cands = [dm[ii]]
+                if good[i, self.centre]:  # the point's own track: wins where the patch is half background
                     cands.append(disp[i, self.centre])
-                ref = self.patch(img0, p0[i])
+                if i not in refs:
+                    refs[i] = self.patch(img0, p0[i])
                 for d in cands:
                     q = p0[i] + d
-                    res = float(np.abs(ref - self.patch(img1, q)).mean())
+                    res = float(np.abs(refs[i] - self.patch(img1, q)).mean())
                     if res < best_res[i]:
-                        best_pos[i], best_share[i], best_res[i] = q, n / g, res
+                        best_pos[i], best_share[i], best_res[i] = q, n[i] / g, res
         return best_pos, best_share, best_res
 
     def step(self, img0: np.ndarray, img1: np.ndarray, state: _PatchState, gap: float) -> np.ndarray:
@@ -534,9 +567,11 @@ class _Patch(_LK):
             ok &= ~too_fast & ~jump & ~near_edge
             conf = np.zeros(len(idx))
             weak_now: list[int] = []
-            for k in np.flatnonzero(ok):
+            oks = np.flatnonzero(ok)
+            app = (self.scores(img1, p1[oks], state, idx[oks]) if p.ncc_threshold is not None
+                   else np.ones(len(oks)))
+            for k, a in zip(oks, app):
                 j = idx[k]
-                a = self.score(img1, p1[k], state, j) if p.ncc_threshold is not None else 1.0
                 drop = p.patch_drop is not None and a < state.score[j] - p.patch_drop
                 if a < p.patch_ncc or drop:
                     # weak appearance: masked in this frame; lost only if it stays weak
@@ -649,6 +684,15 @@ def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
     return float(x[o][np.searchsorted(cw, 0.5 * cw[-1])])
 
 
+def _weighted_medians(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Row-wise :func:`_weighted_median` of ``x`` (K, G) with weights ``w`` (K, G) (entries of
+    weight 0 do not count; every row needs some weight)."""
+    o = np.argsort(x, axis=1)
+    cw = np.cumsum(np.take_along_axis(w, o, axis=1), axis=1)
+    at = np.argmax(cw >= 0.5 * cw[:, -1:], axis=1)
+    return np.take_along_axis(x, o, axis=1)[np.arange(len(x)), at]
+
+
 def _patch_radius(kfs: list[Keyframe], sx: float, sy: float, tsize: tuple[int, int], p: TrackerParams) -> np.ndarray:
     """Per joint, the half side of its feature grid (tracking px): a share of the character's
     size (the median distance of the first keyframe's points to their centre), smaller on limbs."""
@@ -703,6 +747,56 @@ def _root_fallback(joints: np.ndarray, mask: np.ndarray, conf: np.ndarray, fps: 
     mask[est, 0] = True
     conf[est, 0] = np.clip(0.5 * den[est] / (den[est] + 0.5), 0.05, 0.5)
     return joints, mask, conf, est
+
+
+def _prefetch(items, fn, depth: int = 8):
+    """Yield ``fn(item)`` for every item of the iterator ``items``, both run ahead (at most
+    ``depth`` items) in a background thread: decoding and grey conversion (OpenCV, which releases
+    the GIL) overlap the tracking of the previous frames. An exception in the thread is raised
+    here, at the item where it happened; leaving early stops the thread."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+    stop = threading.Event()
+    done = object()
+
+    def put(x) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(x, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work():
+        try:
+            for item in items:
+                if not put((True, fn(item))):
+                    break
+            else:
+                put((True, done))
+        except BaseException as e:  # handed to the consumer
+            put((False, e))
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
+
+    th = threading.Thread(target=work, name="anyact-decode", daemon=True)
+    th.start()
+    try:
+        while True:
+            ok, x = q.get()
+            if not ok:
+                raise x
+            if x is done:
+                return
+            yield x
+    finally:
+        stop.set()
+        th.join()
 
 
 def _prepare(frame: np.ndarray, tsize: tuple[int, int]) -> np.ndarray:
@@ -804,18 +898,19 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         # ---- forward pass: stream the video once ---------------------------------------------
         state, prev, read = new_state(), None, 0
         xy, valid, cf = tracks["fwd"]
-        for pos, (_, frame) in enumerate(iter_frames(video_path, frames=frames, info=info)):
-            gray = _prepare(frame, tsize)
-            if prev is not None:
-                lost_count += lk.step(prev, gray, state, frames[pos] - frames[pos - 1])
-                steps += 1
-            anchor(state, pos, gray)
-            xy[pos], valid[pos] = state.pts, state.alive
-            cf[pos] = state.conf if patch else state.alive
-            if pos < n_buf:
-                buf.data[pos] = gray
-            prev, read = gray, pos + 1
-            tick()
+        with contextlib.closing(_prefetch(iter_frames(video_path, frames=frames, info=info),
+                                          lambda item: _prepare(item[1], tsize))) as decoded:
+            for pos, gray in enumerate(decoded):
+                if prev is not None:
+                    lost_count += lk.step(prev, gray, state, frames[pos] - frames[pos - 1])
+                    steps += 1
+                anchor(state, pos, gray)
+                xy[pos], valid[pos] = state.pts, state.alive
+                cf[pos] = state.conf if patch else state.alive
+                if pos < n_buf:
+                    buf.data[pos] = gray
+                prev, read = gray, pos + 1
+                tick()
         if read < m:  # the container over-reported its frame count: the video ended early
             missing = [f for f in kf_frames if f >= frames[read]]
             if missing:
