@@ -521,17 +521,21 @@ class _Patch(_LK):
             sel = good[rows] & (fb[rows] <= med[:, None])
             w = np.where(sel, self.gw[None], 0.0)
             dm = np.stack([_weighted_medians(disp[rows, :, d], w) for d in (0, 1)], axis=1)
-            for ii, i in enumerate(rows):
-                cands = [dm[ii]]
-                if good[i, self.centre]:  # the point's own track: wins where the patch is half background
-                    cands.append(disp[i, self.centre])
+            # candidates: the median flow and, where its feature is good, the point's own track (it
+            # wins where the patch is half background); the one whose patch matches best wins
+            own = good[rows, self.centre]
+            who = np.concatenate([rows, rows[own]])
+            cand = p0[who] + np.concatenate([dm, disp[rows[own], self.centre]])
+            for i in rows:
                 if i not in refs:
-                    refs[i] = self.patch(img0, p0[i])
-                for d in cands:
-                    q = p0[i] + d
-                    res = float(np.abs(refs[i] - self.patch(img1, q)).mean())
-                    if res < best_res[i]:
-                        best_pos[i], best_share[i], best_res[i] = q, n[i] / g, res
+                    refs[i] = self.patch(img0, p0[i]).reshape(-1)
+            res = np.abs(np.stack([refs[i] for i in who])
+                         - np.stack([self.patch(img1, q).reshape(-1) for q in cand])).mean(axis=1)
+            order = np.argsort(np.concatenate([2 * np.arange(len(rows)), 2 * np.flatnonzero(own) + 1]))
+            for c in order:  # per point: the median first, then its own track (as before: ties keep the first)
+                i = who[c]
+                if res[c] < best_res[i]:
+                    best_pos[i], best_share[i], best_res[i] = cand[c], n[i] / g, float(res[c])
         return best_pos, best_share, best_res
 
     def step(self, img0: np.ndarray, img1: np.ndarray, state: _PatchState, gap: float) -> np.ndarray:
