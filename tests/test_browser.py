@@ -249,3 +249,174 @@ def test_no_empty_stage_or_slider_before_a_clip(browser, tmp_path):
         assert d.execute_script("return getComputedStyle(document.getElementById('scrub')).display") == "flex"
     finally:
         srv.stop()
+
+
+def test_lost_spans_on_the_scrub_bar_and_a_keyframe_there(browser, tmp_path):
+    """Issue 11 §2: a clip with a lost joint (l_wrist clicked at the very corner of the frame,
+    where the tracker cannot follow it): the page draws the report's lost spans under the frame
+    slider, exactly as the job result gives them; clicking the span seeks to its middle frame and
+    selects the joint, the user clicks it there (a keyframe, marked on the bar too) and re-runs;
+    the new job's report no longer has that frame lost."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    clip_path, clip = webm_clip(tmp_path)
+    srv = ServerProcess(tmp_path / "data", workers=1).start()
+    try:
+        d = browser
+        d.get(f"http://127.0.0.1:{srv.port}/")
+        el = lambda i: d.find_element(By.ID, i)  # noqa: E731
+        wait_for(lambda: "ready" in el("health").text, what="the health line")
+        assert not el("lost-bar").is_displayed() and not el("honesty").is_displayed()
+        el("video-file").send_keys(str(clip_path))
+        wait_for(lambda: "40 frames" in el("video-info").text, what="the probe")
+        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+        overlay = el("overlay")
+        w_css, h_css = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.width, r.height];",
+                                        overlay)
+        W, H = clip.size
+
+        def click_at(x, y):
+            dx, dy = int(round(x * w_css / W - w_css / 2)), int(round(y * h_css / H - h_css / 2))
+            ActionChains(d).move_to_element_with_offset(overlay, dx, dy).click().perform()
+
+        names = [n for n in ("root", "head", "l_elbow", "r_elbow", "r_wrist", "l_knee", "r_knee")
+                 if clip.visible[0, ("root", "head", "l_elbow", "l_wrist", "r_elbow", "r_wrist", "l_knee",
+                                     "l_ankle", "r_knee", "r_ankle").index(n)]]
+        for name in names:
+            el(f"joint-{name}").click()
+            click_at(*clip.point(0, name))
+        el("joint-l_wrist").click()
+        click_at(1.0, 1.0)  # the corner: lost at once, never re-acquired
+        kp = json.loads(el("points-json").get_attribute("textContent"))
+        assert kp["frame"] == 0 and set(kp["points"]) == set(names) | {"l_wrist"}, kp
+        assert len(d.find_elements(By.CSS_SELECTOR, "#keyframe-marks .keyframe-mark")) == 1
+        el("text").send_keys("a person does jumping jacks")
+
+        def run_job(button):
+            before = el("job-id").text
+            el(button).click()
+            wait_for(lambda: el("job-id").text not in ("", "–", before), what="a new job id")
+            jid = el("job-id").text
+            final = wait_for(lambda: el("status").get_attribute("data-status") in ("done", "failed", "cancelled")
+                             and el("status").get_attribute("data-status"), timeout=120, what="the job")
+            job = srv.json("GET", f"/jobs/{jid}")[1]
+            if final == "failed" and not CUE_MODEL.is_file() and not os.environ.get("CI"):
+                pytest.skip("the cue adapter is not exported yet: " + el("message").text[:120])
+            assert final == "done", el("message").text
+            return job
+
+        job = run_job("submit")
+        rep = job["result"]["extract"]["report"]
+        assert rep["lost_spans"]["l_wrist"] and rep["lost_spans"]["l_wrist"][-1][1] == 39, rep
+        wait_for(lambda: el("lost-bar").is_displayed(), what="the lost spans")
+        drawn = {}
+        for s in d.find_elements(By.CSS_SELECTOR, "#lost-bar .lost-span:not(.weak)"):
+            drawn.setdefault(s.get_attribute("data-joint"), []).append(
+                [int(s.get_attribute("data-first")), int(s.get_attribute("data-last"))])
+        assert drawn == {j: v for j, v in rep["lost_spans"].items() if v}, (drawn, rep["lost_spans"])
+        weak = [[int(s.get_attribute("data-first")), int(s.get_attribute("data-last"))]
+                for s in d.find_elements(By.CSS_SELECTOR, "#lost-bar .lost-span.weak")]
+        assert weak == rep["weak_spans"]
+        assert "l_wrist" in el("lost-list").text and "of the cue is valid" in el("honesty-summary").text
+        # the span sits where its frames are on the slider (inset by half the thumb, 8 px)
+        a, b = rep["lost_spans"]["l_wrist"][-1]
+        span = d.find_element(By.CSS_SELECTOR, f'#lost-bar .lost-span[data-joint="l_wrist"][data-first="{a}"]')
+        bar = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.left, r.width];", el("lost-bar"))
+        sr = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.left, r.right];", span)
+        assert abs(sr[0] - (bar[0] + bar[1] * (a - 0.5) / 39)) <= 2 and abs(sr[1] - (bar[0] + bar[1])) <= 2, (sr, bar)
+
+        # click the span: to its middle frame, l_wrist selected; click the wrist there; re-run
+        span.click()
+        mid = int(np.floor((a + b) / 2 + 0.5))  # the page's Math.round
+        wait_for(lambda: el("frame-number").text == str(mid), what="the seek to the lost span")
+        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the seek")
+        assert el("joint-l_wrist").get_attribute("aria-pressed") == "true"
+        assert f"Frame {mid}" in el("honesty-hint").text
+        assert clip.visible[mid, 3]
+        click_at(*clip.point(mid, "l_wrist"))
+        kp = json.loads(el("points-json").get_attribute("textContent"))
+        assert [k["frame"] for k in kp["keyframes"]] == [0, mid] and set(kp["keyframes"][1]["points"]) == {"l_wrist"}
+        assert len(d.find_elements(By.CSS_SELECTOR, "#keyframe-marks .keyframe-mark")) == 2
+        job2 = run_job("rerun")
+        assert job2["inputs"]["keypoints"]["keyframes"] == 2
+        rep2 = job2["result"]["extract"]["report"]
+        lost2 = rep2["lost_spans"]["l_wrist"]
+        assert not any(a2 <= mid <= b2 for a2, b2 in lost2), lost2
+        assert sum(b2 - a2 + 1 for a2, b2 in lost2) < b - a + 1
+        wait_for(lambda: all(not (int(s.get_attribute("data-first")) <= mid <= int(s.get_attribute("data-last")))
+                             for s in d.find_elements(By.CSS_SELECTOR, '#lost-bar .lost-span[data-joint="l_wrist"]')),
+                 what="the redrawn spans")
+    finally:
+        srv.stop()
+
+
+def test_sparse_cue_job_marks_the_lost_spans_and_allow_sparse_goes_on(browser, tmp_path):
+    """A cue under 60% valid fails the job (SparseCueError); the failed job carries only its
+    message, and the page reads the lost joints, their spans and the suggested frames from it and
+    draws them; ticking "go on with a sparse cue" (options.allow_sparse) and re-running gives a
+    done job whose report the page draws."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    clip_path, clip = webm_clip(tmp_path)
+    srv = ServerProcess(tmp_path / "data", workers=1).start()
+    try:
+        d = browser
+        d.get(f"http://127.0.0.1:{srv.port}/")
+        el = lambda i: d.find_element(By.ID, i)  # noqa: E731
+        wait_for(lambda: "ready" in el("health").text, what="the health line")
+        el("video-file").send_keys(str(clip_path))
+        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+        overlay = el("overlay")
+        w_css, h_css = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.width, r.height];",
+                                        overlay)
+        W, H = clip.size
+
+        def click_at(x, y):
+            dx, dy = int(round(x * w_css / W - w_css / 2)), int(round(y * h_css / H - h_css / 2))
+            ActionChains(d).move_to_element_with_offset(overlay, dx, dy).click().perform()
+
+        el("joint-root").click()
+        click_at(*clip.point(0, "root"))
+        corners = {"l_wrist": (1.0, 1.0), "r_wrist": (W - 1.0, 1.0), "l_ankle": (1.0, H - 1.0),
+                   "r_ankle": (W - 1.0, H - 1.0)}
+        for name, xy in corners.items():  # lost at once: under 60% of the cue stays valid
+            el(f"joint-{name}").click()
+            click_at(*xy)
+        el("text").send_keys("a person does jumping jacks")
+        el("submit").click()
+        wait_for(lambda: el("status").get_attribute("data-status") in ("done", "failed"), timeout=120, what="the job")
+        assert el("status").get_attribute("data-status") == "failed", el("message").text
+        msg = el("message").text
+        assert "of the cue is valid" in msg and "would help at frame" in msg, msg
+        wait_for(lambda: el("lost-bar").is_displayed(), what="the lost spans from the message")
+        spans = d.find_elements(By.CSS_SELECTOR, "#lost-bar .lost-span")
+        joints = {s.get_attribute("data-joint") for s in spans}
+        assert joints and joints <= set(corners), joints  # the message names the three joints lost longest
+        for s in spans:
+            assert int(s.get_attribute("data-first")) <= 1 and int(s.get_attribute("data-last")) == 39
+        sugg = d.find_elements(By.CSS_SELECTOR, "#lost-list .suggest-go")
+        assert sugg, el("lost-list").text
+        sugg[0].click()
+        wait_for(lambda: el("frame-number").text == sugg[0].text, what="the seek to the suggested frame")
+
+        el("allow-sparse").click()
+        before = el("job-id").text
+        el("rerun").click()
+        wait_for(lambda: el("job-id").text not in ("", "–", before), what="a new job id")
+        final = wait_for(lambda: el("status").get_attribute("data-status") in ("done", "failed")
+                         and el("status").get_attribute("data-status"), timeout=120, what="the job")
+        job = srv.json("GET", f"/jobs/{el('job-id').text}")[1]
+        assert job["options"].get("allow_sparse") is True
+        if final == "failed" and not CUE_MODEL.is_file() and not os.environ.get("CI"):
+            pytest.skip("the cue adapter is not exported yet")
+        assert final == "done", el("message").text
+        rep = job["result"]["extract"]["report"]
+        assert rep["cue_valid_share"] < 0.6
+        wait_for(lambda: {s.get_attribute("data-joint") for s in d.find_elements(
+            By.CSS_SELECTOR, "#lost-bar .lost-span:not(.weak)")} == {j for j, v in rep["lost_spans"].items() if v},
+            what="the done job's spans")
+        assert d.find_elements(By.CSS_SELECTOR, "#lost-bar .lost-span.weak")  # the weak cue is marked too
+    finally:
+        srv.stop()

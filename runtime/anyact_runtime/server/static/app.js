@@ -19,6 +19,7 @@ const state = {
   drag: null,        // {joint} while dragging
   job: null,
   pollTimer: null,
+  report: null,      // the last job's honesty report (lost spans), drawn under the slider
 };
 
 // ---- helpers ---------------------------------------------------------------------------
@@ -64,6 +65,7 @@ async function onVideoChosen() {
   state.info = null;
   state.points = {};
   state.frame = 0;
+  clearHonesty();
   if (!f) { $("stage").hidden = true; $("scrub").hidden = true; $("keypoint-section").hidden = true; return; }
   $("cue-file").value = "";
   setText("video-info", "checking the clip…");
@@ -183,6 +185,7 @@ function renderPoints() {
   setText("points-summary", n ? `${n} point(s) on ${Object.keys(state.points).filter((f) =>
     Object.keys(state.points[f]).length).length} frame(s)` : "no points (the server picks a keypoint head)");
   renderLegend();
+  renderKeyframeMarks();
   draw();
 }
 
@@ -270,6 +273,176 @@ function draw() {
   }
 }
 
+// ---- honesty: where the cue lost joints (the job's report), on the scrub bar ------------------
+// The report (vfe.cue_report, in job.result.extract.report of a done video job): per clicked joint
+// the valid share and the lost spans [first, last] in video frames, the weak spans (frames where
+// less than 60% of the joints are valid) and the frames where a keyframe would help. A job that
+// failed because the cue was too sparse carries only its message, which names the same things:
+// they are read from it.
+const MIN_VALID = 0.6;
+
+function frameFraction(f) {
+  const n = state.info ? state.info.frame_count : 1;
+  return n > 1 ? Math.min(1, Math.max(0, f / (n - 1))) : 0;
+}
+
+function spanStyle(el, a, b) {
+  const n = state.info ? state.info.frame_count : 1;
+  const lo = frameFraction(a - 0.5), hi = frameFraction(b + 0.5);
+  el.style.left = (100 * lo).toFixed(3) + "%";
+  el.style.width = (100 * Math.max(hi - lo, n > 1 ? 1 / (n - 1) : 1)).toFixed(3) + "%";
+}
+
+function renderKeyframeMarks() {
+  const box = $("keyframe-marks");
+  if (!box) return;
+  box.innerHTML = "";
+  if (!state.info) return;
+  for (const f of Object.keys(state.points).map(Number)) {
+    if (!Object.keys(state.points[f]).length) continue;
+    const m = document.createElement("span");
+    m.className = "keyframe-mark";
+    m.dataset.frame = String(f);
+    m.style.left = (100 * frameFraction(f)).toFixed(3) + "%";
+    m.title = `keyframe: frame ${f}`;
+    box.appendChild(m);
+  }
+}
+
+function parseSparseMessage(msg) {
+  // "...only 45% of the cue is valid (60% needed; lost: root in frames 10-50, 60 ...; head in frames 3-9).
+  //  A keyframe would help at frame(s) 120 (4 s), 200 (6.67 s): click ..."
+  if (!msg || !/of the cue is valid/.test(msg)) return null;
+  const rep = { lost_spans: {}, weak_spans: [], suggest_keyframes: [], valid_share: {}, from_message: true };
+  const share = msg.match(/only (\d+)% of the cue is valid/);
+  if (share) rep.cue_valid_share = Number(share[1]) / 100;
+  const lost = msg.match(/lost: (.*?)\)\. A keyframe/);
+  if (lost) {
+    for (const part of lost[1].split("; ")) {
+      const m = part.match(/^(\w+) in frames (.*)$/);
+      if (!m || !JOINTS.includes(m[1])) continue;
+      rep.lost_spans[m[1]] = m[2].replace(" ...", "").split(", ").map((t) => t.split("-").map(Number))
+        .filter((ab) => ab.every(Number.isFinite)).map((ab) => [ab[0], ab.length > 1 ? ab[1] : ab[0]]);
+    }
+  }
+  const help = msg.match(/would help at frame\(s\) ([^:]*):/);
+  if (help) rep.suggest_keyframes = [...help[1].matchAll(/(\d+) \(/g)].map((m) => Number(m[1]));
+  return rep;
+}
+
+function clearHonesty() {
+  state.report = null;
+  const bar = $("lost-bar");
+  if (!bar) return;
+  bar.innerHTML = "";
+  bar.hidden = true;
+  $("honesty").hidden = true;
+  $("lost-list").innerHTML = "";
+  setText("honesty-summary", "");
+  setText("honesty-hint", "");
+}
+
+function goToSpan(joint, a, b) {
+  const mid = Math.round((a + b) / 2);
+  if (JOINTS.includes(joint)) state.active = joint;
+  seekTo(mid);
+  const who = JOINTS.includes(joint) ? `${joint} was lost here (frames ${a}–${b})` :
+    `the cue is weak here (frames ${a}–${b})`;
+  setText("honesty-hint", `Frame ${mid}: ${who}. Click ${JOINTS.includes(joint) ? joint : "the joints"} ` +
+    `(and any other joints you can see) to add a keyframe, then re-run.`);
+  $("honesty").dataset.frame = String(mid);
+}
+
+function spanButton(joint, a, b, cls) {
+  const s = document.createElement("button");
+  s.type = "button";
+  s.className = "lost-span" + (cls ? " " + cls : "");
+  s.dataset.joint = joint;
+  s.dataset.first = String(a);
+  s.dataset.last = String(b);
+  if (JOINTS.includes(joint)) s.style.background = COLOURS[joint];
+  const what = JOINTS.includes(joint) ? `${joint} lost` : "cue weak (< 60% of the joints valid)";
+  s.title = `${what} in frames ${a}–${b}: click to go there and add a keyframe`;
+  s.setAttribute("aria-label", s.title);
+  s.addEventListener("click", () => goToSpan(joint, a, b));
+  return s;
+}
+
+function showHonesty(rep, job) {
+  clearHonesty();
+  if (!rep || !state.info) return;
+  const vi = job && job.inputs && job.inputs.video && job.inputs.video.info;
+  if (vi && vi.frame_count && vi.frame_count !== state.info.frame_count) return; // another clip's job
+  state.report = rep;
+  const last = state.info.frame_count - 1;
+  const stride = Math.max(1, rep.stride || 1);
+  const span = (ab) => [Math.max(0, ab[0]), Math.min(last, ab[1] + stride - 1)];
+  const bar = $("lost-bar"), list = $("lost-list");
+  const rows = [];
+  if ((rep.weak_spans || []).length) rows.push(["cue", rep.weak_spans.map(span), "weak"]);
+  for (const j of JOINTS) {
+    const spans = (rep.lost_spans || {})[j];
+    if (spans && spans.length) rows.push([j, spans.map(span), ""]);
+  }
+  for (const [j, spans, cls] of rows) {
+    const row = document.createElement("div");
+    row.className = "lost-row";
+    row.dataset.joint = j;
+    for (const [a, b] of spans) {
+      const s = spanButton(j, a, b, cls);
+      spanStyle(s, a, b);
+      row.appendChild(s);
+    }
+    bar.appendChild(row);
+  }
+  bar.hidden = rows.length === 0;
+  for (const [j, spans] of rows) {
+    const li = document.createElement("li");
+    const vs = (rep.valid_share || {})[j];
+    li.appendChild(document.createTextNode(j === "cue" ? "weak cue (< 60% of the joints valid) in frames " :
+      `${j}${vs !== undefined ? ` (valid ${Math.round(100 * vs)}%)` : ""} lost in frames `));
+    for (const [a, b] of spans.slice(0, 8)) {
+      const btn = document.createElement("button");
+      btn.type = "button";
+      btn.className = "lost-go";
+      btn.textContent = a === b ? `${a}` : `${a}–${b}`;
+      btn.addEventListener("click", () => goToSpan(j, a, b));
+      li.appendChild(btn);
+    }
+    if (spans.length > 8) li.appendChild(document.createTextNode(` and ${spans.length - 8} more`));
+    list.appendChild(li);
+  }
+  const sugg = rep.suggest_keyframes || [];
+  if (sugg.length) {
+    const li = document.createElement("li");
+    li.appendChild(document.createTextNode("a keyframe would help at frame "));
+    for (const f of sugg) {
+      const btn = document.createElement("button");
+      btn.type = "button";
+      btn.className = "suggest-go";
+      btn.textContent = String(f);
+      btn.addEventListener("click", () => goToSpan("cue", f, f));
+      li.appendChild(btn);
+    }
+    list.appendChild(li);
+  }
+  const share = rep.cue_valid_share;
+  const pct = share !== undefined ? `${Math.round(100 * share)}% of the cue is valid` : "the cue is too sparse";
+  $("honesty").className = rows.length ? "" : "ok";
+  setText("honesty-summary", rows.length ?
+    `${pct} (${Math.round(100 * MIN_VALID)}% needed). Lost spans are marked under the frame slider: click one ` +
+    `to go to its middle frame, click the joints there (a keyframe), then re-run.` :
+    `${pct}: every clicked joint was tracked in every frame.`);
+  $("rerun").hidden = !state.file;
+  $("honesty").hidden = false;
+}
+
+function reportOf(job) {
+  if (job.status === "done") return ((job.result || {}).extract || {}).report || null;
+  if (job.status === "failed") return parseSparseMessage(job.message);
+  return null;
+}
+
 // ---- submit and poll -------------------------------------------------------------------
 function numberOrNull(id) {
   const v = $(id).value.trim();
@@ -285,6 +458,7 @@ function options() {
     cue_scale: numberOrNull("cue-scale") ?? 2,
   };
   if ($("preview").checked) o.preview = $("preview-format").value;
+  if ($("allow-sparse").checked && state.file) o.allow_sparse = true;
   const jh = numberOrNull("jump-height"), as = numberOrNull("arm-spread"), s = numberOrNull("seconds");
   if (jh !== null) o.jump_height = jh;
   if (as !== null) o.arm_spread = as;
@@ -362,9 +536,11 @@ async function poll() {
   }
   if (job.status === "done") {
     showResult(job);
+    showHonesty(reportOf(job), job);
     listJobs();
   } else if (job.status === "failed" || job.status === "cancelled") {
     showMessage(job.message || job.status, "error");
+    showHonesty(reportOf(job), job);
     listJobs();
   } else {
     if (job.message) showMessage(job.message, "info");
@@ -426,6 +602,7 @@ function init() {
     if ($("cue-file").files[0]) {
       $("video-file").value = ""; state.file = null; state.info = null; state.points = {};
       $("stage").hidden = true; $("scrub").hidden = true; $("keypoint-section").hidden = true;
+      clearHonesty();
     }
   });
   $("video").addEventListener("error", onVideoError);
@@ -441,6 +618,7 @@ function init() {
   $("clear-frame").addEventListener("click", () => { delete state.points[state.frame]; renderPoints(); });
   $("clear-all").addEventListener("click", () => { state.points = {}; renderPoints(); });
   $("submit").addEventListener("click", submit);
+  $("rerun").addEventListener("click", submit);
   renderLegend();
   checkHealth();
   listJobs();
