@@ -38,6 +38,13 @@ Per clicked point, every step:
   frame without a root, keeps frames whose head and limbs are tracked.
 
 Measured before/after in ``results/tracking.md`` (``python -m anyact_export.eval_tracking``).
+Speed: one step's work is four batched LK calls over every live point's grid (plain and predicted
+hypothesis, forward and backward; the backward one only for features that went forward), the
+medians, candidate residuals and appearance scores as array operations over all points; the
+LK calls are most of the time. OpenCV's Python binding takes images, not prebuilt pyramids, so
+each call builds its own. The tracker is sensitive to tiny numerical changes on real footage
+(changing LK's epsilon from 0.01 to 0.0099 moves the carpet dog's frame-0 PCK from 0.46 to
+0.36), so speed work here keeps the outputs bit-identical.
 Honestly: on real low-contrast footage (a tan dog on a grey carpet) the patch tracker keeps
 most joints *valid*, but points can slide onto the carpet or the other leg (errors of tens of
 pixels against by-eye keyframes); more keyframes shorten how far that goes.
@@ -73,7 +80,8 @@ The single-pixel tracker (``method = "point"``, issue 5)
   keyframe is used alone. Only one valid: that one. Neither: masked. On a keyframe the user's
   point is output as given.
 
-Memory: the forward pass streams the video (two grey frames held). The backward pass needs the
+Memory: the forward pass streams the video (two grey frames held, plus at most 8 decoded ahead:
+decoding and grey conversion run in a background thread, overlapping the tracking). The backward pass needs the
 frames up to the last keyframe in reverse order: they are kept as grey images at tracking
 resolution (0.41 MB a frame at 854x480), in RAM up to ``buffer_mb`` (256 MB: ~650 frames, 21 s
 at 30 fps of 480p), beyond that in a temporary memory-mapped file that is deleted afterwards.
