@@ -17,7 +17,9 @@ Per clicked point, every step:
   candidate; the candidate whose 15 px patch matches the old one best wins.
 * **Dense fallback**: with fewer than ``min_good`` good features (no texture) the point moves
   with the median DIS dense flow (OpenCV, ``PRESET_FAST``) around it, if that flow is
-  forward-backward consistent (``dense_fb``); such steps get a lower confidence.
+  forward-backward consistent (``dense_fb``); such steps get a lower confidence. Where a step
+  needed the dense flows, the next step starts them in a worker thread before its LK calls
+  (same flows, computed while LK runs: on the walkway dog, DIS was half the tracking time).
 * **Motion model**: a step faster than ``max_speed`` of the short side per frame or more than
   ``gate_factor * radius`` off the constant-velocity prediction is rejected; a point at (or
   heading out of) the image edge is lost.
@@ -421,15 +423,52 @@ class _Patch(_LK):
         self.short = float(min(shape))
         self._dis = None
         self._flow: dict = {}
+        self._used: set = set()      # the dense flows (keys) the current step used ...
+        self._ahead: dict = {}       # ... those run ahead in a thread for it: key -> Future
+        self._pool = None
+        self._pool_dis = None        # the thread's own DIS (it keeps no state between calls)
         self.why: dict[str, int] = {}   # why points were lost: texture, speed, jump, border, appearance
 
-    # ---- dense flow (lazy, once per step) -----------------------------------------------------
+    # ---- dense flow (lazy, once per step; run ahead where the last step needed it) -------------
+    def _calc(self, dis_attr: str, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        if getattr(self, dis_attr) is None:
+            setattr(self, dis_attr, cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST))
+        return getattr(self, dis_attr).calc(a, b, None)
+
+    def begin_step(self, img0: np.ndarray, img1: np.ndarray) -> None:
+        """A new step: where the last step needed the DIS flows, this one likely does too (a dark
+        patch stays dark): they are started in a worker thread now and run while the LK calls
+        do; the result is the same flow as computed inline."""
+        for f in self._ahead.values():  # left over (not needed after all): let it finish
+            f.result()
+        self._ahead, self._flow = {}, {}
+        used, self._used = self._used, set()
+        if not used or not self.p.dense_fallback:
+            return
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="anyact-dis")
+        for key in ("f", "b"):
+            if key in used:
+                a, b = (img0, img1) if key == "f" else (img1, img0)
+                self._ahead[key] = self._pool.submit(self._calc, "_pool_dis", a, b)
+
+    def close(self) -> None:
+        for f in self._ahead.values():
+            f.result()
+        self._ahead = {}
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
     def flow(self, img0: np.ndarray, img1: np.ndarray, key: str) -> np.ndarray:
+        self._used.add(key)
         if key not in self._flow:
-            if self._dis is None:
-                self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
-            a, b = (img0, img1) if key == "f" else (img1, img0)
-            self._flow[key] = self._dis.calc(a, b, None)
+            if key in self._ahead:
+                self._flow[key] = self._ahead.pop(key).result()
+            else:
+                a, b = (img0, img1) if key == "f" else (img1, img0)
+                self._flow[key] = self._calc("_dis", a, b)
         return self._flow[key]
 
     def _flow_at(self, flow: np.ndarray, pt: np.ndarray, r: float) -> np.ndarray:
@@ -550,7 +589,7 @@ class _Patch(_LK):
         """Move the live points; coast and try to re-acquire the lost ones; returns the mask of
         the points lost in this step (confidences in ``state.conf``)."""
         p = self.p
-        self._flow = {}
+        self.begin_step(img0, img1)
         lost = np.zeros(_NJ, bool)
         idx = np.flatnonzero(state.alive)
         moved = np.zeros((_NJ, 2))
@@ -951,6 +990,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     finally:
         bar.__exit__(None, None, None)
         buf.close()
+        getattr(lk, "close", lambda: None)()
 
     joints, mask, conf = _combine(frames, kfs, tracks, p.disagreement, sx, sy, return_conf=True)
     if patch:
