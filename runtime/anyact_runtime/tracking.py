@@ -96,7 +96,6 @@ far any error can travel (tracks are blended towards each keyframe).
 """
 from __future__ import annotations
 
-import contextlib
 import tempfile
 import time
 from dataclasses import dataclass
@@ -949,8 +948,9 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         # ---- forward pass: stream the video once ---------------------------------------------
         state, prev, read = new_state(), None, 0
         xy, valid, cf = tracks["fwd"]
-        with contextlib.closing(_prefetch(iter_frames(video_path, frames=frames, info=info),
-                                          lambda item: _prepare(item[1], tsize))) as decoded:
+        from contextlib import closing  # the decoding thread stops when the pass ends, even on an error
+        with closing(_prefetch(iter_frames(video_path, frames=frames, info=info),
+                               lambda item: _prepare(item[1], tsize))) as decoded:
             for pos, gray in enumerate(decoded):
                 if prev is not None:
                     lost_count += lk.step(prev, gray, state, frames[pos] - frames[pos - 1])
