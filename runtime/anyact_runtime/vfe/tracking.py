@@ -17,7 +17,9 @@ Per clicked point, every step:
   candidate; the candidate whose 15 px patch matches the old one best wins.
 * **Dense fallback**: with fewer than ``min_good`` good features (no texture) the point moves
   with the median DIS dense flow (OpenCV, ``PRESET_FAST``) around it, if that flow is
-  forward-backward consistent (``dense_fb``); such steps get a lower confidence.
+  forward-backward consistent (``dense_fb``); such steps get a lower confidence. Where a step
+  needed the dense flows, the next step starts them in a worker thread before its LK calls
+  (same flows, computed while LK runs: on the walkway dog, DIS was half the tracking time).
 * **Motion model**: a step faster than ``max_speed`` of the short side per frame or more than
   ``gate_factor * radius`` off the constant-velocity prediction is rejected; a point at (or
   heading out of) the image edge is lost.
@@ -38,6 +40,13 @@ Per clicked point, every step:
   frame without a root, keeps frames whose head and limbs are tracked.
 
 Measured before/after in ``results/tracking.md`` (``python -m anyact_export.eval_tracking``).
+Speed: one step's work is four batched LK calls over every live point's grid (plain and predicted
+hypothesis, forward and backward; the backward one only for features that went forward), the
+medians, candidate residuals and appearance scores as array operations over all points; the
+LK calls are most of the time. OpenCV's Python binding takes images, not prebuilt pyramids, so
+each call builds its own. The tracker is sensitive to tiny numerical changes on real footage
+(changing LK's epsilon from 0.01 to 0.0099 moves the carpet dog's frame-0 PCK from 0.46 to
+0.36), so speed work here keeps the outputs bit-identical.
 Honestly: on real low-contrast footage (a tan dog on a grey carpet) the patch tracker keeps
 most joints *valid*, but points can slide onto the carpet or the other leg (errors of tens of
 pixels against by-eye keyframes); more keyframes shorten how far that goes.
@@ -73,7 +82,8 @@ The single-pixel tracker (``method = "point"``, issue 5)
   keyframe is used alone. Only one valid: that one. Neither: masked. On a keyframe the user's
   point is output as given.
 
-Memory: the forward pass streams the video (two grey frames held). The backward pass needs the
+Memory: the forward pass streams the video (two grey frames held, plus at most 8 decoded ahead:
+decoding and grey conversion run in a background thread, overlapping the tracking). The backward pass needs the
 frames up to the last keyframe in reverse order: they are kept as grey images at tracking
 resolution (0.41 MB a frame at 854x480), in RAM up to ``buffer_mb`` (256 MB: ~650 frames, 21 s
 at 30 fps of 480p), beyond that in a temporary memory-mapped file that is deleted afterwards.
@@ -412,15 +422,52 @@ class _Patch(_LK):
         self.short = float(min(shape))
         self._dis = None
         self._flow: dict = {}
+        self._used: set = set()      # the dense flows (keys) the current step used ...
+        self._ahead: dict = {}       # ... those run ahead in a thread for it: key -> Future
+        self._pool = None
+        self._pool_dis = None        # the thread's own DIS (it keeps no state between calls)
         self.why: dict[str, int] = {}   # why points were lost: texture, speed, jump, border, appearance
 
-    # ---- dense flow (lazy, once per step) -----------------------------------------------------
+    # ---- dense flow (lazy, once per step; run ahead where the last step needed it) -------------
+    def _calc(self, dis_attr: str, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        if getattr(self, dis_attr) is None:
+            setattr(self, dis_attr, cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST))
+        return getattr(self, dis_attr).calc(a, b, None)
+
+    def begin_step(self, img0: np.ndarray, img1: np.ndarray) -> None:
+        """A new step: where the last step needed the DIS flows, this one likely does too (a dark
+        patch stays dark): they are started in a worker thread now and run while the LK calls
+        do; the result is the same flow as computed inline."""
+        for f in self._ahead.values():  # left over (not needed after all): let it finish
+            f.result()
+        self._ahead, self._flow = {}, {}
+        used, self._used = self._used, set()
+        if not used or not self.p.dense_fallback:
+            return
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="anyact-dis")
+        for key in ("f", "b"):
+            if key in used:
+                a, b = (img0, img1) if key == "f" else (img1, img0)
+                self._ahead[key] = self._pool.submit(self._calc, "_pool_dis", a, b)
+
+    def close(self) -> None:
+        for f in self._ahead.values():
+            f.result()
+        self._ahead = {}
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
     def flow(self, img0: np.ndarray, img1: np.ndarray, key: str) -> np.ndarray:
+        self._used.add(key)
         if key not in self._flow:
-            if self._dis is None:
-                self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
-            a, b = (img0, img1) if key == "f" else (img1, img0)
-            self._flow[key] = self._dis.calc(a, b, None)
+            if key in self._ahead:
+                self._flow[key] = self._ahead.pop(key).result()
+            else:
+                a, b = (img0, img1) if key == "f" else (img1, img0)
+                self._flow[key] = self._calc("_dis", a, b)
         return self._flow[key]
 
     def _flow_at(self, flow: np.ndarray, pt: np.ndarray, r: float) -> np.ndarray:
@@ -456,6 +503,24 @@ class _Patch(_LK):
             a = max(a, self.appearance(gray, pt, state.recent[j]))
         return a
 
+    def scores(self, gray: np.ndarray, pts: np.ndarray, state: _PatchState, js: np.ndarray) -> np.ndarray:
+        """:meth:`score` of the joints ``js`` at ``pts`` (K, 2), the patches of all of them cut
+        and normalised at once."""
+        out = np.ones(len(js))
+        if len(js) == 0:
+            return out
+        s, m = self.p.ncc_patch, self.p.ncc_search
+        regions = np.stack([self.patch(gray, q, s + 2 * m) for q in pts])
+        win = np.lib.stride_tricks.sliding_window_view(regions, (s, s), axis=(1, 2))
+        unit = _unit_rows(win.reshape(-1, s * s)).reshape(len(js), -1, s * s)
+        for k, j in enumerate(js):
+            a = 1.0 if state.templates[j] is None else float((state.templates[j] @ unit[k].T).max())
+            state.kf_score[j] = a
+            if state.recent[j] is not None:
+                a = max(a, float((state.recent[j] @ unit[k].T).max()))
+            out[k] = a
+        return out
+
     def anchor(self, state: _PatchState, j: int, gray: np.ndarray, pt: np.ndarray) -> None:
         super().anchor(state, j, gray, pt)
         state.conf[j] = 1.0
@@ -468,7 +533,8 @@ class _Patch(_LK):
     # ---- one point's patch ---------------------------------------------------------------------
     def _patch_step(self, img0, img1, p0: np.ndarray, shift: np.ndarray, r: np.ndarray):
         """Median flow of every point's grid of features: (new positions (K, 2), good share (K,),
-        residual (K,)) for the plain and the predicted hypothesis, the better one per point."""
+        residual (K,)) for the plain and the predicted hypothesis, the better one per point.
+        The medians are taken for all points at once (no Python loop over features)."""
         p = self.p
         k, g = len(p0), len(self.grid)
         feats = (p0[:, None, :] + self.grid[None] * r[:, None, None]).reshape(-1, 2)
@@ -476,36 +542,53 @@ class _Patch(_LK):
         hyps = [(None, p.max_level, p.patch_win)]
         if np.any(np.linalg.norm(shift, axis=1) > p.pred_min):
             hyps.append((np.repeat(shift, g, axis=0), max(1, p.pred_level), p.pred_win))
+        refs: dict[int, np.ndarray] = {}
         for guess, level, win in hyps:
             f1, ok = self._lk(img0, img1, feats, None if guess is None else feats + guess, level, win)
-            back, okb = self._lk(img1, img0, f1, None if guess is None else f1 - guess, level, win)
+            back = np.full_like(f1, np.nan)
+            okb = np.zeros(len(f1), bool)
+            fi = np.flatnonzero(ok)   # only the features that went forward come back
+            if fi.size:
+                back[fi], okb[fi] = self._lk(img1, img0, f1[fi], None if guess is None else f1[fi] - guess[fi],
+                                             level, win)
             fb = np.where(ok & okb, np.linalg.norm(back - feats, axis=1), np.inf).reshape(k, g)
             disp = (f1 - feats).reshape(k, g, 2)
             good = fb <= p.feature_fb
-            for i in range(k):
-                gi = good[i]
-                n = int(gi.sum())
-                if n < p.min_good:
-                    continue
-                # median-flow: the better half by forward-backward error, centre-weighted median
-                sel = gi & (fb[i] <= np.median(fb[i][gi]))
-                w = self.gw[sel]
-                cands = [np.array([_weighted_median(disp[i, sel, 0], w), _weighted_median(disp[i, sel, 1], w)])]
-                if gi[self.centre]:  # the point's own track: wins where the patch is half background
-                    cands.append(disp[i, self.centre])
-                ref = self.patch(img0, p0[i])
-                for d in cands:
-                    q = p0[i] + d
-                    res = float(np.abs(ref - self.patch(img1, q)).mean())
-                    if res < best_res[i]:
-                        best_pos[i], best_share[i], best_res[i] = q, n / g, res
+            n = good.sum(1)
+            rows = np.flatnonzero(n >= p.min_good)
+            if rows.size == 0:
+                continue
+            # median-flow: the better half by forward-backward error, centre-weighted median
+            srt = np.sort(np.where(good[rows], fb[rows], np.inf), axis=1)
+            nr = n[rows]
+            lo = srt[np.arange(len(rows)), (nr - 1) // 2]
+            hi = srt[np.arange(len(rows)), nr // 2]
+            med = np.where(nr % 2 == 1, lo, np.mean(np.stack([lo, hi]), axis=0))
+            sel = good[rows] & (fb[rows] <= med[:, None])
+            w = np.where(sel, self.gw[None], 0.0)
+            dm = np.stack([_weighted_medians(disp[rows, :, d], w) for d in (0, 1)], axis=1)
+            # candidates: the median flow and, where its feature is good, the point's own track (it
+            # wins where the patch is half background); the one whose patch matches best wins
+            own = good[rows, self.centre]
+            who = np.concatenate([rows, rows[own]])
+            cand = p0[who] + np.concatenate([dm, disp[rows[own], self.centre]])
+            for i in rows:
+                if i not in refs:
+                    refs[i] = self.patch(img0, p0[i]).reshape(-1)
+            res = np.abs(np.stack([refs[i] for i in who])
+                         - np.stack([self.patch(img1, q).reshape(-1) for q in cand])).mean(axis=1)
+            order = np.argsort(np.concatenate([2 * np.arange(len(rows)), 2 * np.flatnonzero(own) + 1]))
+            for c in order:  # per point: the median first, then its own track (as before: ties keep the first)
+                i = who[c]
+                if res[c] < best_res[i]:
+                    best_pos[i], best_share[i], best_res[i] = cand[c], n[i] / g, float(res[c])
         return best_pos, best_share, best_res
 
     def step(self, img0: np.ndarray, img1: np.ndarray, state: _PatchState, gap: float) -> np.ndarray:
         """Move the live points; coast and try to re-acquire the lost ones; returns the mask of
         the points lost in this step (confidences in ``state.conf``)."""
         p = self.p
-        self._flow = {}
+        self.begin_step(img0, img1)
         lost = np.zeros(_NJ, bool)
         idx = np.flatnonzero(state.alive)
         moved = np.zeros((_NJ, 2))
@@ -534,9 +617,11 @@ class _Patch(_LK):
             ok &= ~too_fast & ~jump & ~near_edge
             conf = np.zeros(len(idx))
             weak_now: list[int] = []
-            for k in np.flatnonzero(ok):
+            oks = np.flatnonzero(ok)
+            app = (self.scores(img1, p1[oks], state, idx[oks]) if p.ncc_threshold is not None
+                   else np.ones(len(oks)))
+            for k, a in zip(oks, app):
                 j = idx[k]
-                a = self.score(img1, p1[k], state, j) if p.ncc_threshold is not None else 1.0
                 drop = p.patch_drop is not None and a < state.score[j] - p.patch_drop
                 if a < p.patch_ncc or drop:
                     # weak appearance: masked in this frame; lost only if it stays weak
@@ -649,6 +734,15 @@ def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
     return float(x[o][np.searchsorted(cw, 0.5 * cw[-1])])
 
 
+def _weighted_medians(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Row-wise :func:`_weighted_median` of ``x`` (K, G) with weights ``w`` (K, G) (entries of
+    weight 0 do not count; every row needs some weight)."""
+    o = np.argsort(x, axis=1)
+    cw = np.cumsum(np.take_along_axis(w, o, axis=1), axis=1)
+    at = np.argmax(cw >= 0.5 * cw[:, -1:], axis=1)
+    return np.take_along_axis(x, o, axis=1)[np.arange(len(x)), at]
+
+
 def _patch_radius(kfs: list[Keyframe], sx: float, sy: float, tsize: tuple[int, int], p: TrackerParams) -> np.ndarray:
     """Per joint, the half side of its feature grid (tracking px): a share of the character's
     size (the median distance of the first keyframe's points to their centre), smaller on limbs."""
@@ -703,6 +797,56 @@ def _root_fallback(joints: np.ndarray, mask: np.ndarray, conf: np.ndarray, fps: 
     mask[est, 0] = True
     conf[est, 0] = np.clip(0.5 * den[est] / (den[est] + 0.5), 0.05, 0.5)
     return joints, mask, conf, est
+
+
+def _prefetch(items, fn, depth: int = 8):
+    """Yield ``fn(item)`` for every item of the iterator ``items``, both run ahead (at most
+    ``depth`` items) in a background thread: decoding and grey conversion (OpenCV, which releases
+    the GIL) overlap the tracking of the previous frames. An exception in the thread is raised
+    here, at the item where it happened; leaving early stops the thread."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+    stop = threading.Event()
+    done = object()
+
+    def put(x) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(x, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work():
+        try:
+            for item in items:
+                if not put((True, fn(item))):
+                    break
+            else:
+                put((True, done))
+        except BaseException as e:  # handed to the consumer
+            put((False, e))
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
+
+    th = threading.Thread(target=work, name="anyact-decode", daemon=True)
+    th.start()
+    try:
+        while True:
+            ok, x = q.get()
+            if not ok:
+                raise x
+            if x is done:
+                return
+            yield x
+    finally:
+        stop.set()
+        th.join()
 
 
 def _prepare(frame: np.ndarray, tsize: tuple[int, int]) -> np.ndarray:
@@ -804,18 +948,20 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         # ---- forward pass: stream the video once ---------------------------------------------
         state, prev, read = new_state(), None, 0
         xy, valid, cf = tracks["fwd"]
-        for pos, (_, frame) in enumerate(iter_frames(video_path, frames=frames, info=info)):
-            gray = _prepare(frame, tsize)
-            if prev is not None:
-                lost_count += lk.step(prev, gray, state, frames[pos] - frames[pos - 1])
-                steps += 1
-            anchor(state, pos, gray)
-            xy[pos], valid[pos] = state.pts, state.alive
-            cf[pos] = state.conf if patch else state.alive
-            if pos < n_buf:
-                buf.data[pos] = gray
-            prev, read = gray, pos + 1
-            tick()
+        from contextlib import closing  # the decoding thread stops when the pass ends, even on an error
+        with closing(_prefetch(iter_frames(video_path, frames=frames, info=info),
+                               lambda item: _prepare(item[1], tsize))) as decoded:
+            for pos, gray in enumerate(decoded):
+                if prev is not None:
+                    lost_count += lk.step(prev, gray, state, frames[pos] - frames[pos - 1])
+                    steps += 1
+                anchor(state, pos, gray)
+                xy[pos], valid[pos] = state.pts, state.alive
+                cf[pos] = state.conf if patch else state.alive
+                if pos < n_buf:
+                    buf.data[pos] = gray
+                prev, read = gray, pos + 1
+                tick()
         if read < m:  # the container over-reported its frame count: the video ended early
             missing = [f for f in kf_frames if f >= frames[read]]
             if missing:
@@ -844,6 +990,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     finally:
         bar.__exit__(None, None, None)
         buf.close()
+        getattr(lk, "close", lambda: None)()
 
     joints, mask, conf = _combine(frames, kfs, tracks, p.disagreement, sx, sy, return_conf=True)
     if patch:
