@@ -354,9 +354,9 @@ def test_lost_spans_on_the_scrub_bar_and_a_keyframe_there(browser, tmp_path):
 
 
 def test_sparse_cue_job_marks_the_lost_spans_and_allow_sparse_goes_on(browser, tmp_path):
-    """A cue under 60% valid fails the job (SparseCueError); the failed job carries only its
-    message, and the page reads the lost joints, their spans and the suggested frames from it and
-    draws them; ticking "go on with a sparse cue" (options.allow_sparse) and re-running gives a
+    """A cue under 60% valid fails the job (SparseCueError); the failed job keeps the honesty
+    report (result.extract.report) beside its message, and the page draws the lost joints, their
+    spans and the suggested frames from it; ticking "go on with a sparse cue" (options.allow_sparse) and re-running gives a
     done job whose report the page draws."""
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
@@ -392,10 +392,16 @@ def test_sparse_cue_job_marks_the_lost_spans_and_allow_sparse_goes_on(browser, t
         assert el("status").get_attribute("data-status") == "failed", el("message").text
         msg = el("message").text
         assert "of the cue is valid" in msg and "would help at frame" in msg, msg
-        wait_for(lambda: el("lost-bar").is_displayed(), what="the lost spans from the message")
-        spans = d.find_elements(By.CSS_SELECTOR, "#lost-bar .lost-span")
+        failed = srv.json("GET", f"/jobs/{el('job-id').text}")[1]
+        frep = failed["result"]["extract"]["report"]  # the failed job keeps its honesty report
+        assert frep["cue_valid_share"] < 0.6 and frep["suggest_keyframes"], frep
+        lost = {j for j, v in frep["lost_spans"].items() if v}
+        assert lost == set(corners), frep["lost_spans"]
+        assert "result.bvh" not in failed["files"]
+        wait_for(lambda: el("lost-bar").is_displayed(), what="the lost spans from the report")
+        spans = d.find_elements(By.CSS_SELECTOR, "#lost-bar .lost-span:not(.weak)")
         joints = {s.get_attribute("data-joint") for s in spans}
-        assert joints and joints <= set(corners), joints  # the message names the three joints lost longest
+        assert joints == lost, joints  # every lost joint, not only the three the message names
         for s in spans:
             assert int(s.get_attribute("data-first")) <= 1 and int(s.get_attribute("data-last")) == 39
         sugg = d.find_elements(By.CSS_SELECTOR, "#lost-list .suggest-go")

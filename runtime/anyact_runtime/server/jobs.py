@@ -233,14 +233,16 @@ class JobStore:
         return self._tx(fn)
 
     def fail(self, job_id: str, worker: str, attempt: int, stage: str, message: str,
-             timings: dict | None = None, warnings: list | None = None) -> bool:
+             timings: dict | None = None, warnings: list | None = None, result: dict | None = None) -> bool:
+        """Mark a running job failed. ``result``: what the job produced before it failed (e.g. the
+        extraction's honesty report of a cue too sparse to generate from); it never holds files."""
         def fn(db):
             t = _now()
             cur = db.execute("UPDATE jobs SET status='failed', stage=?, message=?, finished=?, updated=?, "
-                             "lease_until=NULL, timings=?, warnings=? WHERE id=? AND status='running' "
+                             "lease_until=NULL, timings=?, warnings=?, result=? WHERE id=? AND status='running' "
                              "AND worker=? AND attempts=?",
                              (stage, message, t, t, json.dumps(timings or {}), json.dumps(warnings or []),
-                              job_id, worker, attempt))
+                              json.dumps(result) if result else None, job_id, worker, attempt))
             db.execute("UPDATE workers SET job=NULL, state='idle' WHERE id=?", (worker,))
             return cur.rowcount == 1
         return self._tx(fn)

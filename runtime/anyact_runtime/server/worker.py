@@ -291,7 +291,10 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
         return "abandoned"
     except (AnyActError, ValueError) as e:
         timings["run_s"] = round(time.perf_counter() - t_job, 3)
-        store.fail(job_id, worker, attempt, stage, _public_message(e, job_dir), timings, warnings)
+        # a cue too sparse to generate from keeps its honesty report (lost spans, suggested keyframes)
+        report = getattr(e, "report", None)
+        partial = {"extract": {"report": report}} if isinstance(report, dict) else None
+        store.fail(job_id, worker, attempt, stage, _public_message(e, job_dir), timings, warnings, partial)
         return "failed"
     except Exception as e:
         _log(f"job {job_id}: internal error\n{traceback.format_exc()}")

@@ -277,8 +277,8 @@ function draw() {
 // The report (vfe.cue_report, in job.result.extract.report of a done video job): per clicked joint
 // the valid share and the lost spans [first, last] in video frames, the weak spans (frames where
 // less than 60% of the joints are valid) and the frames where a keyframe would help. A job that
-// failed because the cue was too sparse carries only its message, which names the same things:
-// they are read from it.
+// failed because the cue was too sparse carries the same report in job.result.extract.report (a job
+// stored by an older server has only its message, which names the same things: read from it).
 const MIN_VALID = 0.6;
 
 function frameFraction(f) {
@@ -439,7 +439,7 @@ function showHonesty(rep, job) {
 
 function reportOf(job) {
   if (job.status === "done") return ((job.result || {}).extract || {}).report || null;
-  if (job.status === "failed") return parseSparseMessage(job.message);
+  if (job.status === "failed") return ((job.result || {}).extract || {}).report || parseSparseMessage(job.message);
   return null;
 }
 
