@@ -22,7 +22,8 @@ from anyact_runtime.geometry.projection import look_at_camera, project  # noqa: 
 from anyact_runtime.motion.motion import Motion  # noqa: E402
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
 from anyact_runtime.testing.synthetic import fit_camera, procedural_figure, render_clip, render_motion  # noqa: E402
-from anyact_runtime.vfe.tracking import TrackerParams, TrackStats, _combine, track_keypoints  # noqa: E402
+from anyact_runtime.vfe.tracker_params import TrackerParams  # noqa: E402
+from anyact_runtime.vfe.tracking import TrackStats, _combine, track_keypoints  # noqa: E402
 from anyact_runtime.vfe.video import VideoError  # noqa: E402
 from tests.conftest import SHARED  # noqa: E402
 
@@ -289,7 +290,7 @@ def test_hard_cases_patch_beats_point(hard, name, min_valid, min_within5):
 
 
 def test_root_fallback_unit():
-    from anyact_runtime.vfe.tracking import _root_fallback
+    from anyact_runtime.vfe.root_fallback import root_fallback
     m = 20
     joints = np.zeros((m, 10, 2))
     joints[:, 0] = np.stack([np.arange(m) * 2.0, np.full(m, 50.0)], 1)       # root moves right
@@ -300,13 +301,13 @@ def test_root_fallback_unit():
     mask[:8, 0] = True                                                       # root lost after 8
     mask[15:, 6] = False                                                     # the knee too, after 15
     conf = mask.astype(float)
-    j2, m2, c2, est = _root_fallback(joints, mask, conf, 20.0)
+    j2, m2, c2, est = root_fallback(joints, mask, conf, 20.0)
     assert est.tolist() == [False] * 8 + [True] * 12 and m2[:, 0].all()
     np.testing.assert_allclose(j2[8:, 0], joints[8:, 0], atol=1e-9)       # rigid offsets: exact
     assert (c2[est, 0] > 0).all() and (c2[est, 0] <= 0.5).all()
     none = mask.copy()
     none[10:, 1:] = False                                                    # nothing else valid
-    _, m3, _, est3 = _root_fallback(joints, none, none.astype(float), 20.0)
+    _, m3, _, est3 = root_fallback(joints, none, none.astype(float), 20.0)
     assert not m3[10:, 0].any() and est3[8:10].all()
 
 

@@ -27,7 +27,8 @@ import numpy as np
 from anyact_runtime.cue.keypoints import Keyframe, load_keypoints
 from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 from anyact_runtime.testing.tracking_cases import CASES, hard_case
-from anyact_runtime.vfe.tracking import TrackerParams, track_keypoints
+from anyact_runtime.vfe.tracker_params import TrackerParams
+from anyact_runtime.vfe.tracking import track_keypoints
 from anyact_runtime.vfe.video import probe
 
 CLIPS = ("dlclive_dog_clip.avi", "sam2_dog_walkway.mp4", "cockatoo.mp4", "davis_blackswan.mp4")
