@@ -26,7 +26,7 @@ def test_card_matches_graph(kind):
 def renders():
     pytest.importorskip("pyrender")
     from anyact_runtime.testing.synthetic import procedural_figure
-    from anyact_training.synth.keypoints import SynthRenderer
+    from anyact_training.synth.renderer import SynthRenderer
     r = SynthRenderer(128)
     rng = np.random.default_rng(987654)
     joints = procedural_figure(40, 20.0)
@@ -66,7 +66,7 @@ def test_router_tells_people_from_animals(tmp_path):
     from anyact_runtime.resources import examples_dir
     from anyact_runtime.testing.synthetic import procedural_figure
     from anyact_runtime.vfe.router import route
-    from anyact_training.synth.keypoints import SynthRenderer
+    from anyact_training.synth.renderer import SynthRenderer
     kind, scores = route(examples_dir() / DEMO_CLIP)
     assert kind == "animal" and scores["animal"] > scores["human"], scores
     r = SynthRenderer(256)

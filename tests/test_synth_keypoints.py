@@ -20,6 +20,11 @@ from anyact_runtime.cue.keypoint_sets import AP10K, COCO17  # noqa: E402
 from anyact_runtime.motion.skeleton import JOINT_INDEX  # noqa: E402
 from anyact_runtime.testing.synthetic import procedural_figure  # noqa: E402
 from anyact_training.synth import keypoints as sk  # noqa: E402
+from anyact_training.synth.animal_parts import SPECIES  # noqa: E402
+from anyact_training.synth.animals import animal_figure  # noqa: E402
+from anyact_training.synth.camera import Camera, look_at_camera  # noqa: E402
+from anyact_training.synth.figures import sphere_part  # noqa: E402
+from anyact_training.synth.renderer import SynthRenderer  # noqa: E402
 
 pytestmark = [pytest.mark.torch, pytest.mark.render]
 
@@ -29,7 +34,7 @@ GREY = np.full((96, 96, 3), 128, np.uint8)
 
 @pytest.fixture(scope="module")
 def renderer():
-    r = sk.SynthRenderer(96)
+    r = SynthRenderer(96)
     yield r
     r.close()
 
@@ -39,18 +44,18 @@ def pose() -> np.ndarray:
     return procedural_figure(2, 30.0)[0]       # at rest: arms hanging, facing +z, left = +x
 
 
-def _side_camera(joints: np.ndarray, side: float, size: int = 96) -> sk.Camera:
+def _side_camera(joints: np.ndarray, side: float, size: int = 96) -> Camera:
     """Camera on the +x (side=1) or -x side of the body at chest height, looking at the body."""
     c = 0.5 * (joints.min(0) + joints.max(0))
-    return sk.look_at_camera(c + np.array([side * 4.0, 0.0, 0.0]), c, size, size, 40.0)
+    return look_at_camera(c + np.array([side * 4.0, 0.0, 0.0]), c, size, size, 40.0)
 
 
 def test_projection_convention(renderer):
     """A small sphere's rasterised mask centroid (pixel (i, j) centred at (j+.5, i+.5)) lands on the
     projected centre; the depth buffer is the linear depth along the view axis; y points down."""
-    cam = sk.look_at_camera([0.4, 0.3, 3.0], [0.0, 0.0, 0.0], 96, 96, 45.0, roll_deg=7.0, cx=41.3, cy=53.8)
+    cam = look_at_camera([0.4, 0.3, 3.0], [0.0, 0.0, 0.0], 96, 96, 45.0, roll_deg=7.0, cx=41.3, cy=53.8)
     for p in (np.array([0.12, 0.05, 0.1]), np.array([-0.2, -0.15, -0.1])):
-        rgb, depth = renderer.render_parts([sk._sphere(p, 0.1, (1, 1, 1))], cam)
+        rgb, depth = renderer.render_parts([sphere_part(p, 0.1, (1, 1, 1))], cam)
         mask = depth > 0
         assert 20 < mask.sum() < 400
         ii, jj = np.nonzero(mask)
@@ -90,7 +95,7 @@ def test_human_keypoints_are_the_joints_left_is_left(renderer, pose):
     """Frontal camera (on +z, the figure faces it): COCO l_* are the *_L joints and appear on the
     image right; every keypoint is visible and lies on the rendered body."""
     c = 0.5 * (pose.min(0) + pose.max(0))
-    cam = sk.look_at_camera(c + np.array([0.0, 0.3, 4.0]), c, 96, 96, 40.0)
+    cam = look_at_camera(c + np.array([0.0, 0.3, 4.0]), c, 96, 96, 40.0)
     s = renderer.human_sample(pose, np.random.default_rng(3), camera=cam, background=GREY, degrade_image=False,
                               occluders=False)
     uv, _ = cam.project(pose)
@@ -128,7 +133,7 @@ def test_far_side_arm_is_occluded(renderer, pose, side):
 
 def test_out_of_frame_keypoints_are_not_visible(renderer, pose):
     c = 0.5 * (pose.min(0) + pose.max(0))
-    cam = sk.look_at_camera(c + np.array([0.0, 0.0, 4.0]), c, 96, 96, 40.0, cx=48.0, cy=5.0)  # upper body off
+    cam = look_at_camera(c + np.array([0.0, 0.0, 4.0]), c, 96, 96, 40.0, cx=48.0, cy=5.0)  # upper body off
     s = renderer.human_sample(pose, np.random.default_rng(0), camera=cam, background=GREY, degrade_image=False,
                               occluders=False)
     inside = (s.keypoints[:, 0] >= 0) & (s.keypoints[:, 0] < 96) & (s.keypoints[:, 1] >= 0) & (s.keypoints[:, 1] < 96)
@@ -141,7 +146,7 @@ def test_out_of_frame_keypoints_are_not_visible(renderer, pose):
         assert s.visible[COCO17.index(name)]
 
 
-@pytest.mark.parametrize("species", sk.SPECIES)
+@pytest.mark.parametrize("species", SPECIES)
 def test_every_species_renders_with_visible_keypoints(renderer, species):
     """Random cameras (all around, sometimes cut off), no occluding objects."""
     counts = []
@@ -156,8 +161,8 @@ def test_every_species_renders_with_visible_keypoints(renderer, species):
 
 def test_gait_phases_differ():
     """The gait moves the legs: the left front paw of a trotting dog at two phases differs."""
-    a = sk.animal_figure(np.random.default_rng(0), "dog", gait="trot", phase=0.1, yaw=0.0)
-    b = sk.animal_figure(np.random.default_rng(0), "dog", gait="trot", phase=0.6, yaw=0.0)
+    a = animal_figure(np.random.default_rng(0), "dog", gait="trot", phase=0.1, yaw=0.0)
+    b = animal_figure(np.random.default_rng(0), "dog", gait="trot", phase=0.6, yaw=0.0)
     k = AP10K.index("l_front_paw")
     assert np.linalg.norm(a.keypoints[k] - b.keypoints[k]) > 0.05
     # trot: diagonal pairs in phase -> left front and right hind paws move together
