@@ -16,6 +16,9 @@ from anyact_runtime.cue.cue import normalized
 from anyact_runtime.geometry.metrics import dominant_frequency
 from anyact_runtime.motion.skeleton import JOINT_INDEX
 from anyact_training.eval import ood as E
+from anyact_training.eval import ood_cases as C
+from anyact_training.eval import ood_protocol as P
+from anyact_training.eval import ood_runs as R
 
 pytestmark = pytest.mark.torch
 
@@ -29,14 +32,14 @@ def _one_thread(monkeypatch):
 
 # ---- authored cues ---------------------------------------------------------------------------
 
-PERIODIC = [f for f, fam in E.AUTHORED.items() if fam.freq_hz is not None]
+PERIODIC = [f for f, fam in C.AUTHORED.items() if fam.freq_hz is not None]
 
 
 @pytest.mark.parametrize("family", PERIODIC)
 def test_authored_cues_have_their_known_frequency(family):
-    cases = E.authored_cases([family], list(E.VIEWS), list(E.PROPORTIONS), 8.0, seed=0)
-    assert len(cases) == len(E.VIEWS) * len(E.PROPORTIONS)
-    lo, hi = E.AUTHORED[family].freq_hz
+    cases = C.authored_cases([family], list(C.VIEWS), list(C.PROPORTIONS), 8.0, seed=0)
+    assert len(cases) == len(C.VIEWS) * len(C.PROPORTIONS)
+    lo, hi = C.AUTHORED[family].freq_hz
     for c in cases:
         assert lo <= c["known_hz"] <= hi
         cj, cm = normalized(c["cue"])
@@ -47,37 +50,37 @@ def test_authored_cues_have_their_known_frequency(family):
 
 
 def test_authored_frequencies_vary_with_the_seed_and_are_reproducible():
-    a = E.authored_cases(["hops"], ["side"], ["human"], 8.0, seed=0)[0]
-    b = E.authored_cases(["hops"], ["side"], ["human"], 8.0, seed=0)[0]
-    c = E.authored_cases(["hops"], ["side"], ["human"], 8.0, seed=1)[0]
+    a = C.authored_cases(["hops"], ["side"], ["human"], 8.0, seed=0)[0]
+    b = C.authored_cases(["hops"], ["side"], ["human"], 8.0, seed=0)[0]
+    c = C.authored_cases(["hops"], ["side"], ["human"], 8.0, seed=1)[0]
     assert a["known_hz"] == b["known_hz"] != c["known_hz"]
     np.testing.assert_array_equal(a["cue"].joints, b["cue"].joints)
 
 
 def test_head_bob_moves_only_the_head_and_sit_down_lowers_once():
     t = np.arange(160) / 20.0
-    j = E.author_head_bob(t, 2.0, E.PROPORTIONS["human"])
+    j = C.author_head_bob(t, 2.0, C.PROPORTIONS["human"])
     moving = np.ptp(j, axis=0).max(axis=1) > 1e-9
     assert moving[JOINT_INDEX["Head"]] and moving.sum() == 1
-    j = E.author_sit_down(t, 2.0, E.PROPORTIONS["human"])
+    j = C.author_sit_down(t, 2.0, C.PROPORTIONS["human"])
     hips = j[:, JOINT_INDEX["Hips"], 1]
     assert np.all(np.diff(hips) <= 1e-12)  # never rises
     assert hips[0] - hips[-1] > 0.3 and np.ptp(hips[t >= 3.3]) < 1e-9  # down, then stays
-    assert E.AUTHORED["sit-down"].freq_hz is None
+    assert C.AUTHORED["sit-down"].freq_hz is None
 
 
 def test_views_and_proportions_change_the_cue():
-    side, front = (E.authored_case("arm-flaps", v, "human", 8.0, np.random.default_rng(0))["cue"] for v in ("side", "front"))
+    side, front = (C.authored_case("arm-flaps", v, "human", 8.0, np.random.default_rng(0))["cue"] for v in ("side", "front"))
     # arms flap in the frontal plane: wide from the front, narrow from the side
     width = lambda cue: np.ptp(normalized(cue)[0][:, [3, 5], 0])  # noqa: E731
     assert width(front) > 3 * width(side)
-    short = E.authored_case("gallop", "side", "short-forelimbs", 8.0, np.random.default_rng(0))["joints"]
-    human = E.authored_case("gallop", "side", "human", 8.0, np.random.default_rng(0))["joints"]
+    short = C.authored_case("gallop", "side", "short-forelimbs", 8.0, np.random.default_rng(0))["joints"]
+    human = C.authored_case("gallop", "side", "human", 8.0, np.random.default_rng(0))["joints"]
     arm = lambda j: np.linalg.norm(j[:, JOINT_INDEX["Hand_L"]] - j[:, JOINT_INDEX["UpperArm_L"]], axis=-1).max()  # noqa: E731
     assert arm(short) < 0.6 * arm(human)
     # every figure is left-right consistent: left limbs and their bases on the +x side
-    for fam in E.AUTHORED:
-        j = E.authored_case(fam, "side", "human", 8.0, np.random.default_rng(0))["joints"]
+    for fam in C.AUTHORED:
+        j = C.authored_case(fam, "side", "human", 8.0, np.random.default_rng(0))["joints"]
         for name in ("UpperArm_L", "LowerArm_L", "Hand_L", "UpperLeg_L", "LowerLeg_L", "Foot_L"):
             assert (j[:, JOINT_INDEX[name], 0] > 0).all(), (fam, name)
             assert (j[:, JOINT_INDEX[name.replace("_L", "_R")], 0] < 0).all(), (fam, name)
@@ -87,12 +90,12 @@ def test_floor_penetration_and_generated_frequency():
     j = np.zeros((40, 22, 3))
     j[:, :, 1] = 0.5
     j[:20, JOINT_INDEX["Toes_L"], 1] = -0.02  # 2 cm deep for half the frames
-    assert E.floor_penetration_cm(j) == pytest.approx(1.0)
+    assert P.floor_penetration_cm(j) == pytest.approx(1.0)
     t = np.arange(160) / 20.0
-    j = E.author_flaps(t, 1.5, E.PROPORTIONS["human"])
-    assert abs(E.generated_frequency(j, 0) - 1.5) <= 0.04
-    assert E.rhythm_hit(1.09, 1.0) and E.rhythm_hit(0.91, 1.0)
-    assert not E.rhythm_hit(1.11, 1.0) and not E.rhythm_hit(0.89, 1.0)
+    j = C.author_flaps(t, 1.5, C.PROPORTIONS["human"])
+    assert abs(P.generated_frequency(j, 0) - 1.5) <= 0.04
+    assert P.rhythm_hit(1.09, 1.0) and P.rhythm_hit(0.91, 1.0)
+    assert not P.rhythm_hit(1.11, 1.0) and not P.rhythm_hit(0.89, 1.0)
 
 
 # ---- aggregation on hand-made numbers --------------------------------------------------------
@@ -103,17 +106,17 @@ def _rec(jd_cue, jd_text, rh=None, rt=None, jit=(2.0, 1.0), fsr=(0.1, 0.2), pen=
 
 
 def test_family_stats_known_answers():
-    s = E.family_stats([_rec(0.1, 0.4, True, False), _rec(0.3, 0.4, False, False), _rec(0.2, 0.4, True, None)])
+    s = P.family_stats([_rec(0.1, 0.4, True, False), _rec(0.3, 0.4, False, False), _rec(0.2, 0.4, True, None)])
     assert s["jd_cue"] == pytest.approx(0.2) and s["jd_text"] == pytest.approx(0.4)
     assert s["jd_ratio"] == pytest.approx(0.5)  # ratio of the means, not mean of ratios
     assert s["r_jitter"] == pytest.approx(2.0) and s["r_fsr"] == pytest.approx(0.5)
     assert s["pen_cue"] == pytest.approx(1.0) and s["pen_text"] == 0.0
     assert (s["rhythm_cue_hits"], s["rhythm_cue_total"]) == (2, 3) and s["rhythm_cue_share"] == pytest.approx(2 / 3)
     assert (s["rhythm_text_hits"], s["rhythm_text_total"]) == (0, 2)
-    s = E.family_stats([_rec(0.1, 0.2, fsr=(0.1, 0.0))])
+    s = P.family_stats([_rec(0.1, 0.2, fsr=(0.1, 0.0))])
     assert math.isnan(s["r_fsr"]) and math.isnan(s["rhythm_cue_share"]) and s["rhythm_cue_total"] == 0
     with pytest.raises(ValueError):
-        E.family_stats([])
+        P.family_stats([])
 
 
 def test_summarize_known_answers():
@@ -124,7 +127,7 @@ def test_summarize_known_answers():
            [fam("hdm05", "descriptive", r) for r in (0.8, 1.0, float("nan"))] + \
            [fam("authored", "neutral", 0.4, 3, 4, 1), fam("authored", "neutral", 0.8, 1, 4),
             fam("authored", "neutral", 0.5), fam("authored", "descriptive", 0.9, 2, 2)]
-    s = E.summarize(rows)
+    s = P.summarize(rows)
     assert s["hdm05_neutral_median_ratio"] == pytest.approx(0.65)  # median of 0.5, 0.6, 0.7, 0.9
     assert s["hdm05_descriptive_median_ratio"] == pytest.approx(0.9)  # NaN left out
     assert s["authored_neutral_median_ratio"] == pytest.approx(0.5)
@@ -133,27 +136,27 @@ def test_summarize_known_answers():
     assert s["authored_rhythm_share"] == pytest.approx(0.6) and s["authored_rhythm_text_share"] == pytest.approx(0.1)
     assert s["authored_rhythm_neutral_share"] == pytest.approx(0.5)
     assert s["authored_rhythm_descriptive_share"] == pytest.approx(1.0)
-    empty = E.summarize([])
+    empty = P.summarize([])
     assert math.isnan(empty["hdm05_neutral_median_ratio"]) and empty["authored_rhythm_total"] == 0
 
 
 def test_select_takes_spreads_over_actors():
     takes = [dict(name=f"a{i}", actor="a") for i in range(5)] + [dict(name="b0", actor="b"), dict(name="c0", actor="c")]
-    picked = E.select_takes(takes, 3, np.random.default_rng(0))
+    picked = R.select_takes(takes, 3, np.random.default_rng(0))
     assert sorted(t["actor"] for t in picked) == ["a", "b", "c"]
-    assert len(E.select_takes(takes, 10, np.random.default_rng(0))) == 7
-    assert [t["name"] for t in E.select_takes(takes, 4, np.random.default_rng(5))] == \
-           [t["name"] for t in E.select_takes(takes, 4, np.random.default_rng(5))]
+    assert len(R.select_takes(takes, 10, np.random.default_rng(0))) == 7
+    assert [t["name"] for t in R.select_takes(takes, 4, np.random.default_rng(5))] == \
+           [t["name"] for t in R.select_takes(takes, 4, np.random.default_rng(5))]
 
 
 def test_hdm05_prompt_table():
-    assert E.hdm05_family("squat1Reps") == ("squat", "a person does squats")
-    assert E.hdm05_family("hopBothLegs1hops")[1] == "a person hops on both legs"
-    assert E.hdm05_family("rotateArmsBothBackward1Reps")[1] == "a person circles the arms backward"
-    assert E.hdm05_family("lieDownFloor")[1] == "a person lies down on the floor"
-    assert len({v[0] for v in E.HDM05_PROMPTS.values()}) == 11
+    assert P.hdm05_family("squat1Reps") == ("squat", "a person does squats")
+    assert P.hdm05_family("hopBothLegs1hops")[1] == "a person hops on both legs"
+    assert P.hdm05_family("rotateArmsBothBackward1Reps")[1] == "a person circles the arms backward"
+    assert P.hdm05_family("lieDownFloor")[1] == "a person lies down on the floor"
+    assert len({v[0] for v in P.HDM05_PROMPTS.values()}) == 11
     with pytest.raises(ValueError, match="unknown HDM05 class"):
-        E.hdm05_family("cartwheel")
+        P.hdm05_family("cartwheel")
 
 
 # ---- end to end ------------------------------------------------------------------------------
@@ -258,9 +261,9 @@ def test_bad_environment_and_candidates(monkeypatch, capsys, tmp_path):
     assert "ANYACT_THREADS must be an integer" in capsys.readouterr().err
     monkeypatch.setenv("ANYACT_THREADS", "1")
     with pytest.raises(SystemExit):
-        E.parse_args(["--candidates", "0" if E.runtime_supports_candidates() else "4"])
+        E.parse_args(["--candidates", "0" if R.runtime_supports_candidates() else "4"])
     err = capsys.readouterr().err
-    assert ("--candidates must be >= 1" if E.runtime_supports_candidates() else "no candidates= parameter") in err
+    assert ("--candidates must be >= 1" if R.runtime_supports_candidates() else "no candidates= parameter") in err
     not_a_graph = tmp_path / "g.onnx"
     not_a_graph.write_bytes(b"not onnx")
     with pytest.raises(SystemExit):
@@ -288,7 +291,7 @@ def test_every_class_of_the_real_reader_has_a_prompt():
     root = DATA / "ood" / "hdm05"
     if not (root / "index.json").exists():
         pytest.skip(f"HDM05 data missing at {root}: run `make ood-data`")
-    takes = E.load_hdm05_takes(root)
-    families = {E.hdm05_family(t["cls"])[0] for t in takes}
-    assert families == {v[0] for v in E.HDM05_PROMPTS.values()}
+    takes = R.load_hdm05_takes(root)
+    families = {P.hdm05_family(t["cls"])[0] for t in takes}
+    assert families == {v[0] for v in P.HDM05_PROMPTS.values()}
     assert all(abs(t["motion"].fps - 20.0) < 1e-9 for t in takes)
