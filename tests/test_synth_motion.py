@@ -13,6 +13,7 @@ from anyact_runtime.errors import AnyActError
 from anyact_runtime.geometry.metrics import dominant_frequency
 from anyact_runtime.motion import skeleton as sk
 from anyact_training.synth import motion as sm
+from anyact_training.synth import rig
 
 pytestmark = pytest.mark.torch
 
@@ -101,7 +102,7 @@ def test_feet_on_the_floor_and_still_while_planted(takes, joints, family):
         for s, toe in enumerate(TOES):
             c = take.contacts[:, s]
             if c.any():   # a planted toe lies at the mocap's floor height (crawl: the foot on its top) ...
-                assert np.abs(p[c, toe, 1] - sm.TOE_HEIGHT).max() < (0.015 if family == "crawl" else 0.001)
+                assert np.abs(p[c, toe, 1] - rig.TOE_HEIGHT).max() < (0.015 if family == "crawl" else 0.001)
             both = c[1:] & c[:-1]
             if both.any():   # ... and does not slide
                 step = np.linalg.norm(np.diff(p[:, toe], axis=0), axis=-1)[both]
@@ -116,7 +117,7 @@ def test_knees_never_bend_backwards(takes, joints, family):
             thigh = p[:, J["LowerLeg_" + side]] - p[:, J["UpperLeg_" + side]]
             shin = p[:, J["Foot_" + side]] - p[:, J["LowerLeg_" + side]]
             # a flexing knee turns the shin backwards: cross(thigh, shin) points to the left
-            hinge = (np.cross(thigh, shin) * left).sum(-1) / (np.linalg.norm(left, axis=-1) * sm._L_THIGH * sm._L_SHIN)
+            hinge = (np.cross(thigh, shin) * left).sum(-1) / (np.linalg.norm(left, axis=-1) * rig.L_THIGH * rig.L_SHIN)
             assert hinge.min() > -0.02
 
 
@@ -133,7 +134,7 @@ def test_hops_are_ballistic_at_the_requested_tempo(family, tempo):
     p = take.motion.joints()
     y = take.motion.root_positions[:, 1]
     # flight, found from the geometry alone: every foot joint above where it stands
-    airborne = p[:, FEET, 1].min(axis=1) > sm.TOE_HEIGHT + 0.004
+    airborne = p[:, FEET, 1].min(axis=1) > rig.TOE_HEIGHT + 0.004
     assert not (airborne & take.contacts.any(axis=1)).any()     # the contacts agree with the geometry
     runs = [(a, b) for a, b in _runs(airborne) if b - a >= 3 and a > 0 and b < len(y)]
     assert len(runs) >= int(6.0 * hop_rate) - 2
@@ -144,12 +145,12 @@ def test_hops_are_ballistic_at_the_requested_tempo(family, tempo):
     for a, b in runs:
         tt = np.arange(a, b) / 20.0
         coef = np.polyfit(tt, y[a:b], 2)
-        assert abs(2 * coef[0] + sm.GRAVITY) < 0.05, f"flight acceleration {2 * coef[0]:.3f} m/s^2"
+        assert abs(2 * coef[0] + rig.GRAVITY) < 0.05, f"flight acceleration {2 * coef[0]:.3f} m/s^2"
         assert (b - a - 1) / 20.0 <= flight_s + 1e-9
         # the fitted parabola leaves and meets the take-off height flight_s apart (apex g T^2 / 8)
         roots = np.roots(coef - np.array([0.0, 0.0, y0]))
         assert np.isreal(roots).all() and abs(np.ptp(roots.real) - flight_s) < 2e-3
-        assert y[a:b].max() - y0 <= sm.GRAVITY * flight_s ** 2 / 8 + 1e-6
+        assert y[a:b].max() - y0 <= rig.GRAVITY * flight_s ** 2 / 8 + 1e-6
     got = dominant_frequency(y, 20.0, min_hz=0.5)
     assert got == pytest.approx(hop_rate, rel=0.1), f"root height at {got:.2f} Hz, asked {hop_rate:.2f}"
 
