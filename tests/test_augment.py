@@ -12,6 +12,7 @@ from anyact_runtime.motion.features import facing_angles, features_to_motion, mo
 from anyact_runtime.motion.motion import Motion
 from anyact_runtime.motion.rotations import axis_rotation, euler_to_matrix, yaw_matrix
 from anyact_training.data import augment as A
+from anyact_training.data import augment_cue as AC
 from tests.test_projection import walking_figure
 
 pytestmark = pytest.mark.torch
@@ -405,13 +406,13 @@ def test_limb_scale_ratios_in_range_root_fixed():
     limbs = {"arm_L": ("LowerArm_L", "Hand_L"), "arm_R": ("LowerArm_R", "Hand_R"),
              "leg_L": ("LowerLeg_L", "Foot_L", "Toes_L"), "leg_R": ("LowerLeg_R", "Foot_R", "Toes_R"),
              "neck": ("Neck", "Head")}
-    ranges = {"arm_L": A.ARM_SCALE, "arm_R": A.ARM_SCALE, "leg_L": A.LEG_SCALE, "leg_R": A.LEG_SCALE,
-              "neck": A.NECK_SCALE}
+    ranges = {"arm_L": AC.ARM_SCALE, "arm_R": AC.ARM_SCALE, "leg_L": AC.LEG_SCALE, "leg_R": AC.LEG_SCALE,
+              "neck": AC.NECK_SCALE}
     seen = {k: [] for k in limbs}
     asym = []
     for _ in range(300):
-        scales = A.draw_limb_scales(np.random.default_rng(rng.integers(1 << 30)))
-        y = A.scale_limbs(x, scales)
+        scales = AC.draw_limb_scales(np.random.default_rng(rng.integers(1 << 30)))
+        y = AC.scale_limbs(x, scales)
         np.testing.assert_array_equal(y[:, [J["joint_Root"], J["Hips"], J["Spine"], J["Chest"]]],
                                       x[:, [J["joint_Root"], J["Hips"], J["Spine"], J["Chest"]]])
         for limb, bones in limbs.items():
@@ -432,15 +433,15 @@ def test_limb_scale_ratios_in_range_root_fixed():
     assert np.abs(np.log(asym)).max() <= np.log(1.1 / 0.9) + 1e-12  # small asymmetry
     assert (np.abs(asym - 1) > 0.01).mean() > 0.5  # ... but real
     # proportions change: arm/leg ratio is no longer the human one
-    ratio = [s["arm_L"] / s["leg_L"] for s in [A.draw_limb_scales(np.random.default_rng(i)) for i in range(50)]]
+    ratio = [s["arm_L"] / s["leg_L"] for s in [AC.draw_limb_scales(np.random.default_rng(i)) for i in range(50)]]
     assert min(ratio) < 0.6 and max(ratio) > 1.1
 
 
 def test_limb_scale_3d_draws_and_applies():
     x = walking_figure(10)
-    y = A.limb_scale_3d(x, np.random.default_rng(3))
-    s = A.draw_limb_scales(np.random.default_rng(3))
-    np.testing.assert_array_equal(y, A.scale_limbs(x, s))
+    y = AC.limb_scale_3d(x, np.random.default_rng(3))
+    s = AC.draw_limb_scales(np.random.default_rng(3))
+    np.testing.assert_array_equal(y, AC.scale_limbs(x, s))
     # head distance from the chest grows by the neck factor (1 - 2x)
     d0 = np.linalg.norm(x[:, J["Head"]] - x[:, J["Chest"]], axis=-1)
     d1 = np.linalg.norm(y[:, J["Head"]] - y[:, J["Chest"]], axis=-1)
@@ -450,13 +451,13 @@ def test_limb_scale_3d_draws_and_applies():
 def test_scale_limbs_bad_arguments():
     x = walking_figure(5)
     with pytest.raises(ValueError, match="unknown limb"):
-        A.scale_limbs(x, {"tail": 2.0})
+        AC.scale_limbs(x, {"tail": 2.0})
     with pytest.raises(ValueError, match="finite number > 0"):
-        A.scale_limbs(x, {"arm_L": 0.0})
+        AC.scale_limbs(x, {"arm_L": 0.0})
     with pytest.raises(ValueError, match=r"joints22 must have shape"):
-        A.scale_limbs(x[:, :10], {"arm_L": 1.0})
+        AC.scale_limbs(x[:, :10], {"arm_L": 1.0})
     with pytest.raises(ValueError, match="NaN"):
-        A.limb_scale_3d(np.full((3, 22, 3), np.nan), np.random.default_rng(0))
+        AC.limb_scale_3d(np.full((3, 22, 3), np.nan), np.random.default_rng(0))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -473,7 +474,7 @@ def _forward_coord(x, j):
 @pytest.mark.parametrize("strength", [0.5, 1.0])
 def test_crouch_root_lowers_hips_keeps_feet_and_leg_lengths(strength):
     x = walking_figure(40)
-    y = A.crouch_root(x, strength)
+    y = AC.crouch_root(x, strength)
     knee_h = x[:, [J["LowerLeg_L"], J["LowerLeg_R"]], 1].mean(1)
     d = strength * (x[:, J["Hips"], 1] - knee_h)
     np.testing.assert_allclose(y[:, J["Hips"], 1], x[:, J["Hips"], 1] - d, atol=1e-12)
@@ -494,7 +495,7 @@ def test_arms_to_ground_reaches_the_floor():
     x = walking_figure(40)
     floor = x[:, list(sk.FOOT_JOINTS), 1].min()
     for s in (0.4, 1.0):
-        y = A.arms_to_ground(x, s)
+        y = AC.arms_to_ground(x, s)
         changed = np.abs(y - x).max(axis=(0, 2)) > 0
         assert set(np.flatnonzero(changed)) == {J["LowerArm_L"], J["Hand_L"], J["LowerArm_R"], J["Hand_R"]}
         for side in "LR":
@@ -512,17 +513,17 @@ def test_arms_to_ground_reaches_the_floor():
 @pytest.mark.parametrize("strength", [0.3, 1.0])
 def test_head_forward_moves_the_head_forward(strength):
     x = walking_figure(40)
-    y = A.head_forward(x, strength)
+    y = AC.head_forward(x, strength)
     reach = np.linalg.norm(x[:, J["Head"]] - x[:, J["Hips"]], axis=-1).mean()
     gain = _forward_coord(y, J["Head"]) - _forward_coord(x, J["Head"])
-    np.testing.assert_allclose(gain, strength * A.HEAD_FORWARD_DISTANCE * reach, atol=1e-9)
+    np.testing.assert_allclose(gain, strength * AC.HEAD_FORWARD_DISTANCE * reach, atol=1e-9)
     np.testing.assert_allclose(_forward_coord(y, J["Neck"]) - _forward_coord(x, J["Neck"]), gain / 2, atol=1e-9)
     np.testing.assert_allclose(y[:, J["Head"], 1], x[:, J["Head"], 1], atol=1e-12)
     others = [j for j in range(22) if j not in (J["Head"], J["Neck"])]
     np.testing.assert_array_equal(y[:, others], x[:, others])
 
 
-@pytest.mark.parametrize("fn", [A.crouch_root, A.arms_to_ground, A.head_forward])
+@pytest.mark.parametrize("fn", [AC.crouch_root, AC.arms_to_ground, AC.head_forward])
 def test_distortion_strength_zero_and_bad(fn):
     x = walking_figure(10)
     np.testing.assert_array_equal(fn(x, 0.0), x)
@@ -540,29 +541,29 @@ def test_random_cue_augment_probabilities():
     hits = dict.fromkeys(("limb_scale", "crouch_root", "arms_to_ground", "head_forward"), 0)
     untouched = 0
     for _ in range(n):
-        y, info = A.random_cue_augment(x, rng)
+        y, info = AC.random_cue_augment(x, rng)
         for k in hits:
             hits[k] += info[k] is not None
         for k in ("crouch_root", "arms_to_ground", "head_forward"):
             if info[k] is not None:
-                assert A.DISTORTION_STRENGTH[0] <= info[k] <= A.DISTORTION_STRENGTH[1]
+                assert AC.DISTORTION_STRENGTH[0] <= info[k] <= AC.DISTORTION_STRENGTH[1]
         if all(v is None for v in info.values()):
             untouched += 1
             np.testing.assert_array_equal(y, x)
         else:
             assert not np.array_equal(y, x)
-    for k, p in (("limb_scale", A.LIMB_SCALE_PROB), ("crouch_root", A.CROUCH_PROB),
-                 ("arms_to_ground", A.ARMS_TO_GROUND_PROB), ("head_forward", A.HEAD_FORWARD_PROB)):
+    for k, p in (("limb_scale", AC.LIMB_SCALE_PROB), ("crouch_root", AC.CROUCH_PROB),
+                 ("arms_to_ground", AC.ARMS_TO_GROUND_PROB), ("head_forward", AC.HEAD_FORWARD_PROB)):
         assert binomial_ok(hits[k], n, p), (k, hits[k])
-    p_none = (1 - A.LIMB_SCALE_PROB) * (1 - A.CROUCH_PROB) * (1 - A.ARMS_TO_GROUND_PROB) * (1 - A.HEAD_FORWARD_PROB)
+    p_none = (1 - AC.LIMB_SCALE_PROB) * (1 - AC.CROUCH_PROB) * (1 - AC.ARMS_TO_GROUND_PROB) * (1 - AC.HEAD_FORWARD_PROB)
     assert binomial_ok(untouched, n, p_none)
 
 
 def test_random_cue_augment_fixed_number_of_draws():
     x = walking_figure(12)
     r1, r2 = np.random.default_rng(4), np.random.default_rng(4)
-    A.random_cue_augment(x, r1)
-    A.random_cue_augment(walking_figure(30), r2)  # other length, other outcome: same draws
+    AC.random_cue_augment(x, r1)
+    AC.random_cue_augment(walking_figure(30), r2)  # other length, other outcome: same draws
     assert r1.random() == r2.random()
 
 
@@ -612,7 +613,7 @@ def test_augmented_views_without_cue_augment_equals_take_conditions():
     feats = _take_features()
     joints = features_to_motion(feats, FPS).joints()
     ref = take_conditions(feats, np.random.default_rng(11), 3)[2]
-    out = A.augmented_views(joints, FPS, np.random.default_rng(11), 3, cue_augment=False)
+    out = AC.augmented_views(joints, FPS, np.random.default_rng(11), 3, cue_augment=False)
     assert out.dtype == np.float32 and out.shape == ref.shape == (3, 60, 30)
     np.testing.assert_array_equal(out, ref)
 
@@ -620,7 +621,7 @@ def test_augmented_views_without_cue_augment_equals_take_conditions():
 def test_augmented_views_applies_the_cue_augment():
     feats = _take_features()
     joints = features_to_motion(feats, FPS).joints()
-    out, infos = A.augmented_views(joints, FPS, np.random.default_rng(2), 40, return_info=True)
+    out, infos = AC.augmented_views(joints, FPS, np.random.default_rng(2), 40, return_info=True)
     assert out.shape == (40, 60, 30) and len(infos) == 40
     assert set(np.unique(out[..., 20:])) <= {0.0, 1.0}
     # normalised like every cue: root at 0, mean norm of valid non-root joints 1
@@ -633,7 +634,7 @@ def test_augmented_views_applies_the_cue_augment():
     assert any(i["limb_scale"] is not None for i in infos)
     assert any(any(i[k] is not None for k in ("crouch_root", "arms_to_ground", "head_forward")) for i in infos)
     # same seed -> same views; the views differ from the unaugmented ones where something was applied
-    again = A.augmented_views(joints, FPS, np.random.default_rng(2), 40)
+    again = AC.augmented_views(joints, FPS, np.random.default_rng(2), 40)
     np.testing.assert_array_equal(out, again)
 
 
@@ -641,9 +642,9 @@ def test_augmented_views_bad_arguments():
     joints = features_to_motion(_take_features(30), FPS).joints()
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="fps must be the model rate 20"):
-        A.augmented_views(joints, 30.0, rng, 2)
+        AC.augmented_views(joints, 30.0, rng, 2)
     for bad in (0, -1, 2.5, True):
         with pytest.raises(ValueError, match="views must be an int >= 1"):
-            A.augmented_views(joints, FPS, rng, bad)
+            AC.augmented_views(joints, FPS, rng, bad)
     with pytest.raises(ValueError, match="joints22 must have shape"):
-        A.augmented_views(joints[:, :10], FPS, rng, 2)
+        AC.augmented_views(joints[:, :10], FPS, rng, 2)

@@ -10,7 +10,7 @@ smooth warp, mirror, recombination), this writes, frame-aligned (token i covers 
   tokens (T, Q) int16        base tokens from the encoder trained against the shipped decoder
                              (`train_tokenizer --frozen-decoder`): the frozen base's vocabulary
   local3d (F, 40), global_ (F, 5), local2d (K, F, 30)   as `condition_data.take_conditions`,
-                             local2d with the cue-level augmentation (`augment.augmented_views`:
+                             local2d with the cue-level augmentation (`augment_cue.augmented_views`:
                              non-human limb proportions, crouched root, arms to the ground, head
                              forward) on top of the virtual cameras
   caption_ids (takes, C), names, sources, starts/lengths (tokens), fstarts (frames)
@@ -36,7 +36,7 @@ from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 
 from ..errors import TrainingError, run_main
 from ..models.recover import graph_weights
-from . import augment
+from . import augment, augment_cue
 from .tokens import embed_texts, load_tokenizer
 
 CAPTIONS_PER_TAKE = 4
@@ -51,7 +51,7 @@ def conditions(joints: np.ndarray, rng: np.random.Generator, views: int, cue_aug
     yaw = facing_angles(joints)
     root = joints[:, HIPS]
     glob = np.stack([root[:, 0], root[:, 2], root[:, 1], np.sin(yaw), np.cos(yaw)], axis=1).astype(np.float32)
-    local2d = augment.augmented_views(joints, FPS, rng, views, cue_augment=cue_augment)
+    local2d = augment_cue.augmented_views(joints, FPS, rng, views, cue_augment=cue_augment)
     return local3d, glob, local2d
 
 
