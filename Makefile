@@ -36,7 +36,7 @@ data: $(DATA)/processed/manifest.json
 # HDM05 retargeted onto our skeleton, for evaluation only (never mixed into training)
 .PHONY: ood-data
 ood-data: $(DATA)/ood/hdm05/index.json
-$(DATA)/ood/hdm05/index.json: $(VENV)/.full training/anyact_training/data/ood_data.py training/anyact_training/data/mocap_readers.py training/anyact_training/data/retarget.py runtime/anyact_runtime/motion/rotations.py
+$(DATA)/ood/hdm05/index.json: $(VENV)/.full training/anyact_training/data/ood_data.py training/anyact_training/data/mocap_readers.py training/anyact_training/data/asf_amc.py training/anyact_training/data/retarget.py runtime/anyact_runtime/motion/rotations.py
 	$(PY) -m anyact_training.data.ood_data --shared $(SHARED) --out $(DATA)
 
 test: $(VENV)/.full data render-deps browser-deps

@@ -11,16 +11,8 @@ import pytest
 
 from anyact_runtime.errors import AnyActError
 from anyact_runtime.motion.rotations import axis_rotation
-from anyact_training.data.mocap_readers import (
-    INCH_M,
-    MocapError,
-    SourceTake,
-    asf_bone_lengths_m,
-    longest_clean_run,
-    read_asf,
-    read_asf_amc,
-    read_bvh_take,
-)
+from anyact_training.data.asf_amc import INCH_M, asf_bone_lengths_m, read_asf, read_asf_amc
+from anyact_training.data.mocap_readers import MocapError, SourceTake, longest_clean_run, read_bvh_take
 
 pytestmark = pytest.mark.torch
 

@@ -11,7 +11,8 @@ import pytest
 from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.motion.motion import Motion
 from anyact_runtime.motion.rotations import euler_to_matrix, rotation_between
-from anyact_training.data.mocap_readers import SourceTake, read_asf_amc, read_bvh_take
+from anyact_training.data.asf_amc import read_asf_amc
+from anyact_training.data.mocap_readers import SourceTake, read_bvh_take
 from anyact_training.data.retarget import (
     ASF31_RIG,
     CC_BASE_RIG,

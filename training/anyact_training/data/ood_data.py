@@ -32,8 +32,9 @@ from anyact_runtime.motion.features import FPS
 from anyact_runtime.motion.motion import Motion
 
 from ..errors import TrainingError, run_main
+from .asf_amc import HDM05_FPS, read_asf, read_asf_amc
 from .build import unpack_archive
-from .mocap_readers import HDM05_FPS, longest_clean_run, read_asf, read_asf_amc
+from .mocap_readers import longest_clean_run
 from .retarget import ASF31_RIG, retarget
 
 ARCHIVE = "hdm05-cuts-amc.tar.xz"
