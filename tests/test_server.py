@@ -470,6 +470,37 @@ def test_job_timeout_kills_the_worker_and_the_server_keeps_serving(server_factor
     assert srv.json("GET", f"/jobs/{body['id']}")[1]["status"] == "failed"  # the killed run did not finish it
 
 
+def test_worker_over_its_memory_limit_is_recycled_between_jobs(server_factory):
+    """--worker-max-rss-mb: a worker above the limit after a job exits (RECYCLE_EXIT) and a fresh
+    one takes its place; no job is lost, re-run or failed, and /health counts the recycles apart
+    from deaths. A limit of 1 MB recycles after every job."""
+    srv = server_factory(workers=1, args=("--worker-max-rss-mb", "1")).start()
+    first = srv.worker_pids()
+    ids = []
+    for i in range(3):
+        status, body, _ = srv.submit(json_body={"text": "a person walks", "options": {"seconds": 1.2, "seed": i}})
+        assert status == 202, body
+        ids.append(body["id"])
+    for jid in ids:
+        job = srv.wait_job(jid, timeout=240)
+        assert job["status"] == "done", job
+    deadline = time.time() + 120
+    h = srv.health()
+    while time.time() < deadline:
+        h = srv.health()
+        if h["workers"]["recycled"] >= 3 and h["workers"]["ready"] == 1:
+            break
+        time.sleep(0.2)
+    assert h["workers"]["recycled"] >= 3 and h["workers"]["ready"] == 1 and h["status"] == "ok", h
+    assert h["limits"]["worker_max_rss_mb"] == 1
+    assert srv.worker_pids() != first and not pid_alive(first[0])
+    assert db_rows(srv.data, "SELECT COUNT(*) FROM completions")[0][0] == 3  # each job completed once
+    assert [r[0] for r in db_rows(srv.data, "SELECT attempts FROM jobs ORDER BY created")] == [1, 1, 1]
+    with pytest.raises(ValueError, match="--worker-max-rss-mb must be >= 0"):
+        from anyact_runtime.server.settings import Settings
+        Settings(worker_max_rss_mb=-1).check()
+
+
 def test_kill9_server_and_worker_loses_nothing_and_does_nothing_twice(server_factory, tmp_path):
     srv = server_factory(workers=1, env={"ANYACT_SERVER_DEBUG_DELAY": "0.6"}).start()
     configs = [TEXT_CONFIGS[i % 2] for i in range(10)]

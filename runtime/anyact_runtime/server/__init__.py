@@ -42,6 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="seconds from a job's first start, across re-runs, before it is failed (default 2 x --job-timeout)")
     p.add_argument("--worker-stall-timeout", type=float, default=20.0,
                    help="seconds without a heartbeat before a worker is killed and replaced (default 20)")
+    p.add_argument("--worker-max-rss-mb", type=float, default=1024.0,
+                   help="a worker whose resident memory exceeds this after a job exits and is replaced, "
+                        "like gunicorn's max_requests (default 1024; 0: never)")
     p.add_argument("--header-timeout", type=float, default=10.0,
                    help="seconds a request's line and headers may take to arrive (default 10; also the keep-alive idle time)")
     p.add_argument("--request-timeout", type=float, default=120.0,
@@ -98,6 +101,7 @@ def settings_from_args(args):
                     job_timeout=args.job_timeout, max_upload_mb=args.max_upload_mb, max_seconds=args.max_seconds,
                     verbose=bool(g("verbose", False)), job_deadline=g("job_deadline", None),
                     worker_stall_timeout=g("worker_stall_timeout", 20.0), header_timeout=g("header_timeout", 10.0),
+                    worker_max_rss_mb=g("worker_max_rss_mb", 1024.0),
                     request_timeout=g("request_timeout", 120.0), max_connections=g("max_connections", 512),
                     max_client_connections=g("max_client_connections", 32), keep_days=g("keep_days", 7.0),
                     keep_mb=g("keep_mb", 2048.0), allow_hosts=tuple(g("allow_host", []) or ()),

@@ -251,7 +251,8 @@ def serve(settings: Settings, ready: threading.Event | None = None, stop: thread
         raise
     pool = WorkerPool(data, settings.workers, store, job_timeout=settings.job_timeout,
                       max_seconds=settings.max_seconds, verbose=settings.verbose,
-                      stall_timeout=settings.worker_stall_timeout, job_deadline=settings.deadline_s)
+                      stall_timeout=settings.worker_stall_timeout, job_deadline=settings.deadline_s,
+                      max_rss_mb=settings.worker_max_rss_mb)
     ctx.pool = pool
     pool.start()
     janitor = Janitor(data, store, keep_days=settings.keep_days, keep_mb=settings.keep_mb)

@@ -8,7 +8,8 @@ process (after one warm-up call, as the workers warm up at start) and compares.
 ``python -m anyact_runtime.server.bench [--jobs N] [--workers W] [--json out.json]``
 
 ``--hostile`` measures the issue-13 targets instead (:func:`bench_slow_sockets`,
-:func:`bench_stopped_worker`).
+:func:`bench_stopped_worker`); ``--preview-memory`` a worker's memory over preview jobs
+(:func:`bench_preview_memory`).
 """
 from __future__ import annotations
 
@@ -273,6 +274,33 @@ def bench_stopped_worker(job_timeout: float = 30.0, stall_timeout: float = 20.0)
             "met": job["status"] == "done" and total <= 2 * job_timeout}
 
 
+def bench_preview_memory(n_jobs: int = 8, seconds: float = 4.0) -> dict:
+    """A worker's resident memory over ``n_jobs`` text jobs with a preview, one at a time, never
+    recycled (``--worker-max-rss-mb 0``): whether it plateaus (the renderer's context, once) or
+    grows per job (what ``--worker-max-rss-mb`` bounds)."""
+    with tempfile.TemporaryDirectory(prefix="anyact-bench-") as tmp:
+        srv = _Server(tmp, 1, ("--worker-max-rss-mb", "0"))
+        try:
+            _, h = srv.json("GET", "/health")
+            pid = h["workers"]["list"][0]["pid"]
+            after_warm = proc_mem_mb(pid)[0]
+            rows = []
+            for i in range(n_jobs):
+                _, body = srv.json("POST", "/jobs", {"text": PROMPTS[i % len(PROMPTS)],
+                                                     "options": {"seed": i, "seconds": seconds, "preview": "mp4"}})
+                job = srv.wait(body["id"], timeout=300)
+                backend = ((job.get("result") or {}).get("preview") or {}).get("backend")
+                rows.append({"job": i, "status": job["status"], "backend": backend,
+                             "rss_mb": round(proc_mem_mb(pid)[0], 1)})
+            peak = proc_mem_mb(pid)[1]
+        finally:
+            srv.close()
+    rss = [r["rss_mb"] for r in rows]
+    return {"jobs": rows, "rss_after_warm_mb": round(after_warm, 1), "rss_after_first_mb": rss[0],
+            "rss_after_last_mb": rss[-1], "growth_per_job_after_first_mb": round((rss[-1] - rss[0]) / max(1, len(rss) - 1), 2),
+            "peak_mb": round(peak, 1)}
+
+
 def _wait_ready(proc: subprocess.Popen, data: Path, workers: int, timeout: float = 120.0) -> int:
     deadline = time.time() + timeout
     port = None
@@ -437,8 +465,12 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", action="store_true",
                     help="issue 13 §3 instead: --jobs mixed jobs through a plain loop, anyact batch (pool, Ray) and "
                          "the server")
+    ap.add_argument("--preview-memory", action="store_true",
+                    help="a worker's resident memory over --jobs text jobs with a preview (one at a time, never recycled)")
     args = ap.parse_args(argv)
-    if args.batch:
+    if args.preview_memory:
+        res = bench_preview_memory(args.jobs, args.seconds)
+    elif args.batch:
         res = bench_batch(args.jobs, args.workers)
     elif args.hostile:
         res = {"slow_sockets": bench_slow_sockets(args.sockets, workers=args.workers),

@@ -167,6 +167,7 @@ def _health(ctx: ServerContext, conns) -> Response:
         "uptime_s": round(now - ctx.started, 1), "problems": problems,
         "workers": {"configured": configured, "ready": ready,
                     "restarts": pool.restarts if pool else 0, "stall_kills": pool.stall_kills if pool else 0,
+                    "recycled": pool.recycled if pool else 0,
                     "list": [{"id": w["id"], "pid": w["pid"], "state": w["state"], "job": w["job"],
                               "jobs_done": w["jobs_done"], "heartbeat_age_s": w["heartbeat_age_s"],
                               "stalled": w["stalled"]} for w in workers],
@@ -180,7 +181,8 @@ def _health(ctx: ServerContext, conns) -> Response:
                    "max_text_bytes": V.MAX_TEXT_BYTES, "header_timeout_s": s.header_timeout,
                    "request_timeout_s": s.request_timeout, "max_connections": s.max_connections,
                    "max_client_connections": s.max_client_connections,
-                   "worker_stall_timeout_s": s.worker_stall_timeout, "keep_days": s.keep_days,
+                   "worker_stall_timeout_s": s.worker_stall_timeout, "worker_max_rss_mb": s.worker_max_rss_mb,
+                   "keep_days": s.keep_days,
                    "keep_mb": s.keep_mb},
     })
 

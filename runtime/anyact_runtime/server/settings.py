@@ -33,6 +33,7 @@ class Settings:
     max_connections: int = 512          # open connections in all
     max_client_connections: int = 32    # open connections per client address
     worker_stall_timeout: float = 20.0  # a worker silent this long is killed and replaced
+    worker_max_rss_mb: float = 1024.0   # a worker above this RSS after a job is recycled (0: never)
     job_deadline: float | None = None   # seconds from a job's first start, across attempts (2 x job_timeout)
     keep_days: float = 7.0              # finished jobs older than this are deleted (0: kept forever)
     keep_mb: float = 2048.0             # finished jobs' files beyond this total are deleted, oldest first (0: no limit)
@@ -60,7 +61,7 @@ class Settings:
                 raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
         if self.job_deadline is not None and not self.job_deadline > 0:
             raise ValueError(f"--job-deadline must be > 0, got {self.job_deadline}")
-        for name in ("keep_days", "keep_mb"):
+        for name in ("keep_days", "keep_mb", "worker_max_rss_mb"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         for o in self.allow_origins:

@@ -44,6 +44,19 @@ class WorkerConfig:
     lease_s: float = LEASE_S
     verbose: bool = False
     beat_s: float = HEARTBEAT_S  # the process heartbeat (workers.heartbeat), busy or idle
+    max_rss_mb: float = 0.0  # recycle (exit RECYCLE_EXIT between jobs) above this resident size; 0: never
+
+
+RECYCLE_EXIT = 75  # a worker that exits with this code between jobs asked to be replaced (memory)
+
+
+def resident_mb() -> float:
+    """This process's resident set size in MB (Linux /proc; 0 where it cannot be read)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return 0.0
 
 
 class Abandoned(Exception):
@@ -334,6 +347,7 @@ def worker_main(cfg_dict: dict) -> None:
     worker = f"w{cfg.index}-{os.getpid()}"
     store = JobStore(Path(cfg.data) / "jobs.db")
     current = None
+    recycle = False
     beating = threading.Event()
 
     def beat():  # a stopped (SIGSTOP) or frozen process stops beating: the pool's watchdog sees it
@@ -366,6 +380,13 @@ def worker_main(cfg_dict: dict) -> None:
             current = None
             if cfg.verbose:
                 _log(f"{worker}: job {job['id']} {state}")
+            rss = resident_mb()
+            if cfg.max_rss_mb and rss > cfg.max_rss_mb:
+                # between jobs, nothing of ours is running: leave, and the pool starts a fresh worker
+                _log(f"{worker}: resident memory {rss:.0f} MB > --worker-max-rss-mb {cfg.max_rss_mb:g}; "
+                     f"exiting to be replaced")
+                recycle = True
+                break
     except _Stop:
         if current is not None:
             try:
@@ -379,13 +400,17 @@ def worker_main(cfg_dict: dict) -> None:
             store.close()
         except Exception:
             pass
+    if recycle:
+        sys.stdout.flush(); sys.stderr.flush()
+        os._exit(RECYCLE_EXIT)
 
 
 class WorkerPool:
     """Starts ``n`` workers and supervises them from a thread of the server process."""
 
     def __init__(self, data: Path, n: int, store: JobStore, *, job_timeout: float, max_seconds: float,
-                 verbose: bool = False, stall_timeout: float = 20.0, job_deadline: float | None = None):
+                 verbose: bool = False, stall_timeout: float = 20.0, job_deadline: float | None = None,
+                 max_rss_mb: float = 0.0):
         import multiprocessing as mp
         self.ctx = mp.get_context("spawn")
         self.data, self.n, self.store = Path(data), int(n), store
@@ -402,8 +427,10 @@ class WorkerPool:
         self.deaths: list[list[float]] = [[] for _ in range(self.n)]
         self.stopping = threading.Event()
         self._thread = threading.Thread(target=self._supervise, daemon=True, name="worker-pool")
+        self.max_rss_mb = float(max_rss_mb)
         self.restarts = 0
         self.stall_kills = 0
+        self.recycled = 0  # workers replaced after they exceeded max_rss_mb (not counted as deaths)
         self.ever_ready = False
 
     def worker_id(self, i: int) -> str | None:
@@ -415,7 +442,7 @@ class WorkerPool:
 
     def _spawn(self, i: int) -> None:
         cfg = WorkerConfig(data=str(self.data), index=i, parent_pid=os.getpid(), max_seconds=self.max_seconds,
-                           verbose=self.verbose, beat_s=self.beat_s)
+                           verbose=self.verbose, beat_s=self.beat_s, max_rss_mb=self.max_rss_mb)
         p = self.ctx.Process(target=worker_main, args=(asdict(cfg),), name=f"anyact-worker-{i}", daemon=True)
         p.start()
         self.procs[i] = p
@@ -443,10 +470,15 @@ class WorkerPool:
                 wid = f"w{i}-{p.pid}"
                 jobs = self.store.requeue_worker(wid, f"worker process {p.pid} exited with code {p.exitcode}",
                                                  MAX_ATTEMPTS)
-                _log(f"supervisor: worker {wid} exited ({p.exitcode}); re-queued {jobs or 'nothing'}")
                 p.join(0)
                 self.procs[i] = None
-                self.deaths[i] = [t for t in self.deaths[i] if now - t < 60] + [now]
+                if p.exitcode == RECYCLE_EXIT and not jobs:  # a planned replacement, not a death
+                    self.recycled += 1
+                    if self.verbose:
+                        _log(f"supervisor: worker {wid} recycled (--worker-max-rss-mb)")
+                else:
+                    _log(f"supervisor: worker {wid} exited ({p.exitcode}); re-queued {jobs or 'nothing'}")
+                    self.deaths[i] = [t for t in self.deaths[i] if now - t < 60] + [now]
             if self.procs[i] is None and not self.stopping.is_set():
                 if len(self.deaths[i]) >= 5 and now - self.deaths[i][-1] < 5.0:
                     continue  # crashing in a loop: back off
