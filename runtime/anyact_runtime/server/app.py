@@ -32,11 +32,11 @@ from starlette.requests import Request
 from .errors import HttpError
 from .guard import MAX_HEAD_BYTES, Guard, protocol_class
 from .jobs import JobStore
+from .pool import WorkerPool
 from .retention import Janitor
 from .routes import AUTH_COOKIE, ROUTES, VERSION, jresp
 from .settings import ServerContext, Settings, host_allowed, is_loopback_host, origin_key, retry_after_seconds, split_host  # noqa: F401
 from .uploads import Body, header
-from .worker import WorkerPool
 
 OPEN_PREFIXES = ("/static/",)
 OPEN_PATHS = ("/", "/api", "/health")  # served without the token: the page, its assets, the API text, health

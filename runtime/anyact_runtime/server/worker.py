@@ -1,4 +1,4 @@
-"""Worker processes (multiprocessing, spawn context) and the pool that supervises them.
+"""The worker processes (multiprocessing, spawn context); :mod:`.pool` supervises them.
 
 Each worker imports the runtime once, creates and warms its ONNX sessions at start, then loops:
 claim the oldest queued job from SQLite, run it through the runtime (:func:`~anyact_runtime.
@@ -8,9 +8,7 @@ place + the ``done`` row in one transaction). A heartbeat thread extends the job
 :data:`HEARTBEAT_S` seconds; when the job stops being ours (cancelled, timed out, re-queued)
 the work is abandoned at the next checkpoint and its files are discarded.
 
-The pool (in the server process) re-queues the jobs of a worker that died and starts a new one,
-re-queues jobs whose lease expired, and kills the worker of a job that ran past the job
-timeout (the job is failed with "timeout").
+A worker above its ``max_rss_mb`` after a job exits with :data:`RECYCLE_EXIT` and is replaced.
 """
 from __future__ import annotations
 
@@ -24,10 +22,10 @@ import sys
 import threading
 import time
 import traceback
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
-from .jobs import MAX_ATTEMPTS, JobStore, fsync_dir
+from .jobs import JobStore, fsync_dir
 
 LEASE_S = 15.0
 HEARTBEAT_S = 2.0
@@ -63,7 +61,7 @@ class Abandoned(Exception):
     """The job is no longer ours (cancelled, timed out or re-queued): stop and discard."""
 
 
-def _log(msg: str) -> None:
+def log(msg: str) -> None:
     print(f"[anyact worker {os.getpid()}] {msg}", file=sys.stderr, flush=True)
 
 
@@ -142,7 +140,7 @@ class _Heartbeat(threading.Thread):
                     self.lost = True
                     return
             except Exception as e:  # a transient db error: try again on the next beat
-                _log(f"heartbeat failed: {e}")
+                log(f"heartbeat failed: {e}")
             self._kick.wait(HEARTBEAT_S)
             self._kick.clear()
 
@@ -310,7 +308,7 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
         store.fail(job_id, worker, attempt, stage, _public_message(e, job_dir), timings, warnings, partial)
         return "failed"
     except Exception as e:
-        _log(f"job {job_id}: internal error\n{traceback.format_exc()}")
+        log(f"job {job_id}: internal error\n{traceback.format_exc()}")
         timings["run_s"] = round(time.perf_counter() - t_job, 3)
         store.fail(job_id, worker, attempt, stage,
                    f"internal error in stage {stage}: {type(e).__name__}: {_public_message(e, job_dir)}",
@@ -355,7 +353,7 @@ def worker_main(cfg_dict: dict) -> None:
             try:
                 store.worker_beat(worker)
             except Exception as e:
-                _log(f"worker heartbeat failed: {e}")
+                log(f"worker heartbeat failed: {e}")
 
     try:
         store.worker_state(worker, os.getpid(), "warming")
@@ -364,10 +362,10 @@ def worker_main(cfg_dict: dict) -> None:
             notes = warm()
             store.worker_state(worker, os.getpid(), "idle", json.dumps(notes))
             if cfg.verbose:
-                _log(f"{worker} ready: {notes}")
+                log(f"{worker} ready: {notes}")
         except Exception as e:  # models missing: keep serving, jobs fail with the clear message
             store.worker_state(worker, os.getpid(), "idle", json.dumps({"warm_error": str(e)[:500]}))
-            _log(f"{worker}: warm-up failed: {e}")
+            log(f"{worker}: warm-up failed: {e}")
         while True:
             if os.getppid() != cfg.parent_pid:
                 return
@@ -379,11 +377,11 @@ def worker_main(cfg_dict: dict) -> None:
             state = run_job(store, job, worker, cfg)
             current = None
             if cfg.verbose:
-                _log(f"{worker}: job {job['id']} {state}")
+                log(f"{worker}: job {job['id']} {state}")
             rss = resident_mb()
             if cfg.max_rss_mb and rss > cfg.max_rss_mb:
                 # between jobs, nothing of ours is running: leave, and the pool starts a fresh worker
-                _log(f"{worker}: resident memory {rss:.0f} MB > --worker-max-rss-mb {cfg.max_rss_mb:g}; "
+                log(f"{worker}: resident memory {rss:.0f} MB > --worker-max-rss-mb {cfg.max_rss_mb:g}; "
                      f"exiting to be replaced")
                 recycle = True
                 break
@@ -403,134 +401,3 @@ def worker_main(cfg_dict: dict) -> None:
     if recycle:
         sys.stdout.flush(); sys.stderr.flush()
         os._exit(RECYCLE_EXIT)
-
-
-class WorkerPool:
-    """Starts ``n`` workers and supervises them from a thread of the server process."""
-
-    def __init__(self, data: Path, n: int, store: JobStore, *, job_timeout: float, max_seconds: float,
-                 verbose: bool = False, stall_timeout: float = 20.0, job_deadline: float | None = None,
-                 max_rss_mb: float = 0.0):
-        import multiprocessing as mp
-        self.ctx = mp.get_context("spawn")
-        self.data, self.n, self.store = Path(data), int(n), store
-        self.job_timeout, self.max_seconds, self.verbose = float(job_timeout), float(max_seconds), verbose
-        self.job_deadline = float(job_deadline) if job_deadline else 2.0 * self.job_timeout
-        # the watchdog: a worker whose process heartbeat is older than stall_timeout is killed
-        # (SIGKILL works on a stopped process too) and replaced; /health calls it stalled sooner
-        self.stall_timeout = float(stall_timeout)
-        self.beat_s = max(0.1, min(HEARTBEAT_S, self.stall_timeout / 4.0))
-        self.stale_s = min(self.stall_timeout, max(3.0 * self.beat_s, 1.0))
-        self.startup_grace = max(120.0, 3.0 * self.stall_timeout)  # spawn -> first heartbeat (imports)
-        self.procs: list = [None] * self.n
-        self.spawned: list[float] = [0.0] * self.n
-        self.deaths: list[list[float]] = [[] for _ in range(self.n)]
-        self.stopping = threading.Event()
-        self._thread = threading.Thread(target=self._supervise, daemon=True, name="worker-pool")
-        self.max_rss_mb = float(max_rss_mb)
-        self.restarts = 0
-        self.stall_kills = 0
-        self.recycled = 0  # workers replaced after they exceeded max_rss_mb (not counted as deaths)
-        self.ever_ready = False
-
-    def worker_id(self, i: int) -> str | None:
-        p = self.procs[i]
-        return f"w{i}-{p.pid}" if p is not None and p.pid else None
-
-    def pids(self) -> list[int]:
-        return [p.pid for p in self.procs if p is not None and p.pid]
-
-    def _spawn(self, i: int) -> None:
-        cfg = WorkerConfig(data=str(self.data), index=i, parent_pid=os.getpid(), max_seconds=self.max_seconds,
-                           verbose=self.verbose, beat_s=self.beat_s, max_rss_mb=self.max_rss_mb)
-        p = self.ctx.Process(target=worker_main, args=(asdict(cfg),), name=f"anyact-worker-{i}", daemon=True)
-        p.start()
-        self.procs[i] = p
-        self.spawned[i] = time.time()
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def _supervise(self) -> None:
-        # all workers are spawned from this (long-lived) thread: PR_SET_PDEATHSIG follows the
-        # thread that created a child
-        for i in range(self.n):
-            self._spawn(i)
-        while not self.stopping.wait(0.25):
-            try:
-                self._tick()
-            except Exception as e:
-                _log(f"supervisor: {e}")
-        self._shutdown()
-
-    def _tick(self) -> None:
-        now = time.time()
-        for i, p in enumerate(self.procs):
-            if p is not None and not p.is_alive():
-                wid = f"w{i}-{p.pid}"
-                jobs = self.store.requeue_worker(wid, f"worker process {p.pid} exited with code {p.exitcode}",
-                                                 MAX_ATTEMPTS)
-                p.join(0)
-                self.procs[i] = None
-                if p.exitcode == RECYCLE_EXIT and not jobs:  # a planned replacement, not a death
-                    self.recycled += 1
-                    if self.verbose:
-                        _log(f"supervisor: worker {wid} recycled (--worker-max-rss-mb)")
-                else:
-                    _log(f"supervisor: worker {wid} exited ({p.exitcode}); re-queued {jobs or 'nothing'}")
-                    self.deaths[i] = [t for t in self.deaths[i] if now - t < 60] + [now]
-            if self.procs[i] is None and not self.stopping.is_set():
-                if len(self.deaths[i]) >= 5 and now - self.deaths[i][-1] < 5.0:
-                    continue  # crashing in a loop: back off
-                self._spawn(i)
-                self.restarts += 1
-        self._watchdog(now)
-        self.store.requeue_expired(MAX_ATTEMPTS)
-        for job, wid in self.store.time_out(self.job_timeout, self.job_deadline):
-            for i in range(self.n):
-                if wid is not None and self.worker_id(i) == wid and self.procs[i].is_alive():
-                    _log(f"supervisor: job {job} timed out; killing worker {wid}")
-                    try:
-                        os.kill(self.procs[i].pid, signal.SIGKILL)
-                    except OSError:
-                        pass
-
-    def _watchdog(self, now: float) -> None:
-        """Kill a live worker process whose heartbeat stopped (SIGSTOP, a frozen process); the
-        next tick re-queues its job and starts a replacement, like any worker death."""
-        beats = {w["id"]: w.get("heartbeat") for w in self.store.workers()}
-        for i, p in enumerate(self.procs):
-            if p is None or not p.is_alive():
-                continue
-            wid = self.worker_id(i)
-            hb = beats.get(wid)
-            silent = now - (float(hb) if hb else self.spawned[i])
-            limit = self.stall_timeout if hb else self.startup_grace
-            if silent > limit:
-                _log(f"supervisor: worker {wid} sent no heartbeat for {silent:.1f} s (--worker-stall-timeout "
-                     f"{self.stall_timeout:g}); killing and replacing it")
-                self.stall_kills += 1
-                try:
-                    os.kill(p.pid, signal.SIGKILL)
-                except OSError:
-                    pass
-                p.join(2.0)
-
-    def _shutdown(self, grace: float = 5.0) -> None:
-        """SIGTERM every worker (each hands its running job back to the queue), then SIGKILL
-        what is left. Runs on the supervisor thread: the workers die with the thread that
-        started them (PR_SET_PDEATHSIG)."""
-        for p in self.procs:
-            if p is not None and p.is_alive():
-                p.terminate()
-        deadline = time.time() + grace
-        for p in self.procs:
-            if p is not None:
-                p.join(max(0.0, deadline - time.time()))
-                if p.is_alive():
-                    p.kill()
-                    p.join(1.0)
-
-    def stop(self) -> None:
-        self.stopping.set()
-        self._thread.join(timeout=10.0)
