@@ -42,8 +42,9 @@ KNOWN_TRAINING_TO_EXPORT = {
 
 # ---- (c) the runtime's layers, lowest first; a module may import its own layer or lower ----------
 LAYERS: list[tuple[str, set[str]]] = [
-    # the top-level foundation modules: errors, progress bars, where the models are, their cards, onnxruntime sessions
-    ("foundation", {"errors", "progress", "resources", "sessions", "cards"}),
+    # the top-level foundation modules: errors, progress bars, where the models are, their cards, onnxruntime
+    # sessions, the strict JSON parser
+    ("foundation", {"errors", "progress", "resources", "sessions", "cards", "strict_json"}),
     # motion/: the skeleton, rotations, the Motion type, BVH files, features, edits
     ("motion", {"motion", "motion.*"}),
     # cue/: the Cue and its normalisation, keypoints files, the heads' keypoint sets

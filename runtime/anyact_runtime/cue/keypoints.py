@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import strict_json
 from ..errors import AnyActError
 from ..motion.skeleton import CUE_JOINT_NAMES
 
@@ -87,20 +88,6 @@ class Keyframe:
 # parsing
 # ----------------------------------------------------------------------------------------------
 
-def _reject_constant(name: str):
-    raise KeypointError(f"{name} is not a valid coordinate (NaN/Infinity are not allowed; "
-                        f"give finite numbers)")
-
-
-def _no_duplicate_keys(pairs):
-    out = {}
-    for k, v in pairs:
-        if k in out:
-            raise KeypointError(f"duplicate key {k!r} in a JSON object: each key may appear once")
-        out[k] = v
-    return out
-
-
 def _read_json(path: Path) -> Any:
     if not path.exists():
         raise KeypointError(f"{path}: keypoint file not found (no such file)")
@@ -113,23 +100,18 @@ def _read_json(path: Path) -> Any:
     raw = path.read_bytes()[:MAX_FILE_BYTES + 1]
     if len(raw) > MAX_FILE_BYTES:  # grew while reading
         raise KeypointError(f"{path}: keypoint file is too big (limit {MAX_FILE_BYTES} bytes = 1 MB)")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise KeypointError(f"{path}: not UTF-8 text (invalid byte at position {exc.start}); "
-                            f"keypoint files are UTF-8 JSON") from None
-    if not text.strip():
+    if not raw.decode("utf-8-sig", errors="replace").strip():
         raise KeypointError(f"{path}: empty file, expected a JSON object with 'frame' and 'points' "
                             f"or 'keyframes'")
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicate_keys)
-    except KeypointError as exc:
+        return strict_json.loads(raw)
+    except strict_json.StrictJSONError as exc:
+        if exc.kind == "encoding":
+            raise KeypointError(f"{path}: {exc}; keypoint files are UTF-8 JSON") from None
+        if exc.kind == "constant":
+            raise KeypointError(f"{path}: {exc.detail} is not a valid coordinate (NaN/Infinity are not allowed; "
+                                f"give finite numbers)") from None
         raise KeypointError(f"{path}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise KeypointError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column "
-                            f"{exc.colno}") from None
-    except RecursionError:
-        raise KeypointError(f"{path}: JSON nested too deeply") from None
 
 
 def _describe(v: Any) -> str:

@@ -4,13 +4,13 @@ whose message names the field and what is wrong; runtime errors are re-worded wi
 server's paths."""
 from __future__ import annotations
 
-import json
 import math
 import numbers
 import zipfile
 from pathlib import Path
 from typing import Any
 
+from .. import strict_json
 from .errors import HttpError
 
 MAX_TEXT_BYTES = 2000
@@ -36,19 +36,6 @@ OPTION_DOC = {
     "candidates": "integer in [1, 16] (cue or video jobs): best-of-K against the cue (default 1)",
     "allow_sparse": "true/false (video jobs): go on when less than 60% of the extracted cue is valid (default false)",
 }
-
-
-def _reject_constant(name: str):
-    raise ValueError(f"{name} is not allowed in JSON (numbers must be finite)")
-
-
-def _no_dupes(pairs):
-    out = {}
-    for k, v in pairs:
-        if k in out:
-            raise ValueError(f"duplicate key {k!r}")
-        out[k] = v
-    return out
 
 
 def _has_surrogate(text: str) -> int | None:
@@ -100,49 +87,11 @@ def parse_json(raw: bytes | str, what: str, field: str | None = None) -> Any:
 
 
 def _parse_json(raw: bytes | str, what: str) -> Any:
-    if isinstance(raw, bytes):
-        try:
-            raw = raw.decode("utf-8-sig")
-        except UnicodeDecodeError as e:
-            raise HttpError(400, f"{what} is not UTF-8 text (invalid byte at position {e.start})", what) from None
-    if not raw.strip():
-        raise HttpError(400, f"{what} is empty; expected a JSON object", what)
-    depth = max_depth(raw)
-    if depth > 32:
-        raise HttpError(400, f"{what}: JSON nested too deeply ({depth} levels; at most 32)", what)
     try:
-        return json.loads(raw, parse_constant=_reject_constant, object_pairs_hook=_no_dupes)
-    except json.JSONDecodeError as e:
-        raise HttpError(400, f"{what} is not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}", what) from None
-    except RecursionError:
-        raise HttpError(400, f"{what}: JSON nested too deeply", what) from None
-    except ValueError as e:  # NaN / duplicate keys / an integer with too many digits
-        msg = str(e)
-        if "digits" in msg and "integer" in msg:
-            msg = "a number has too many digits"
-        raise HttpError(400, f"{what}: invalid JSON: {msg}", what) from None
-
-
-def max_depth(text: str) -> int:
-    """Bracket nesting depth outside strings (a cheap pre-check before json.loads)."""
-    depth = best = 0
-    in_str = esc = False
-    for c in text:
-        if in_str:
-            if esc:
-                esc = False
-            elif c == "\\":
-                esc = True
-            elif c == '"':
-                in_str = False
-        elif c == '"':
-            in_str = True
-        elif c in "[{":
-            depth += 1
-            best = max(best, depth)
-        elif c in "]}":
-            depth -= 1
-    return best
+        return strict_json.loads(raw)
+    except strict_json.StrictJSONError as e:
+        sep = " is " if e.kind in ("encoding", "empty", "syntax") and not str(e).startswith("invalid") else ": "
+        raise HttpError(400, f"{what}{sep}{e}", what) from None
 
 
 def _desc(v: Any) -> str:
@@ -352,11 +301,11 @@ def check_keypoints(obj: Any, video_info) -> None:
 def model_max_seconds() -> float | None:
     """The base generator's longest motion (from its model card), None if unknown."""
     try:
+        from ..cards import BaseCard
         from ..motion.features import FPS
         from ..resources import models_dir
-        card = json.loads((models_dir() / "base" / "base.json").read_text())
-        cfg = card["config"]
-        return int(cfg["max_tokens"]) * int(cfg["downsample"]) / float(FPS)
+        card = BaseCard.load(models_dir() / "base" / "base.json")
+        return card.max_tokens * card.downsample / float(FPS)
     except Exception:
         return None
 
@@ -364,9 +313,9 @@ def model_max_seconds() -> float | None:
 def model_min_seconds() -> float | None:
     """The base generator's shortest motion (one token), None if unknown."""
     try:
+        from ..cards import BaseCard
         from ..motion.features import FPS
         from ..resources import models_dir
-        card = json.loads((models_dir() / "base" / "base.json").read_text())
-        return int(card["config"]["downsample"]) / float(FPS)
+        return BaseCard.load(models_dir() / "base" / "base.json").downsample / float(FPS)
     except Exception:
         return None
