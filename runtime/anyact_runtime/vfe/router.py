@@ -185,14 +185,15 @@ def route(video, info=None, model_dir=None, heads=None) -> tuple[str, dict]:
 
 def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, model_dir=None,
                 max_seconds: float | None = MAX_SECONDS, progress=None, start: float | None = None,
-                end: float | None = None, allow_sparse: bool = False) -> tuple[Cue, dict]:
+                end: float | None = None, allow_sparse: bool = False, reanchor: bool = True) -> tuple[Cue, dict]:
     """Video (+ optional user keypoints) -> (Cue in the video's pixels, info dict).
 
     ``path``: "auto" (keypoints -> tracking, else the router), "track" (needs keypoints),
     "human" or "animal" (force one head). ``progress``: a :class:`~anyact_runtime.progress.Progress`.
     ``start`` / ``end``: the stretch in seconds (:func:`frame_range`). ``info["report"]`` is
     :func:`cue_report`; under :data:`MIN_VALID_SHARE` valid, :class:`SparseCueError` unless
-    ``allow_sparse``."""
+    ``allow_sparse``. ``reanchor``: with keypoints, let BlazePose re-anchor the tracks where it
+    agrees with the clicks (:mod:`.anchor`; ``info["reanchor"]`` says whether it was used and why)."""
     from ..progress import QUIET
     progress = progress or QUIET
     if path not in PATHS:
@@ -206,13 +207,18 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
     if keypoints is not None or path == "track":
         if keypoints is None:
             raise AnyActError(f"path 'track' needs keypoints: {KEYPOINT_HELP}")
-        from .tracking import track_keypoints
-        cue, stats = track_keypoints(video, keypoints, stride=stride, max_seconds=max_seconds, return_stats=True,
+        from .tracking import as_keyframes, track_keypoints
+        kfs = as_keyframes(keypoints, info)
+        cue, stats = track_keypoints(video, kfs, stride=stride, max_seconds=max_seconds, return_stats=True,
                                      progress=progress, start_frame=first, end_frame=stop)
         res = {"path": "track", "tracking_fps": round(float(stats.fps), 1)}
         given = list(stats.given)
         if stats.root_estimated is not None:
             res["root_estimated_share"] = round(float(stats.root_estimated.mean()), 3)
+        if reanchor:
+            from .anchor import reanchor_with_blazepose
+            cue, res["reanchor"] = reanchor_with_blazepose(video, cue, kfs, info, first, stop, stride,
+                                                           model_dir=model_dir, progress=progress)
     else:
         from .heads import detect_clip
         heads = _heads(model_dir, None if path == "auto" else (path,))  # a forced head loads alone

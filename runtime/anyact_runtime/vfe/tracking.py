@@ -157,7 +157,8 @@ class TrackStats:
         """Mean of ``valid_share`` over the given joints."""
         return float(np.mean([self.valid_share[n] for n in self.given])) if self.given else 0.0
 
-def _as_keyframes(keyframes, info: VideoInfo) -> list[Keyframe]:
+def as_keyframes(keyframes, info: VideoInfo) -> list[Keyframe]:
+    """Keypoints (a file path, a dict, or Keyframes) as validated keyframes of this video."""
     if isinstance(keyframes, (str, Path, Mapping)):
         return load_keypoints(keyframes, info)
     if isinstance(keyframes, Keyframe):
@@ -196,7 +197,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     check_stride(stride)
     info = probe(video_path, max_seconds=max_seconds)
     stride = check_stride(stride, info.frame_count)
-    kfs = _as_keyframes(keyframes, info)
+    kfs = as_keyframes(keyframes, info)
     stop_frame = info.frame_count if end_frame is None else int(end_frame)
     if not 0 <= int(start_frame) < stop_frame <= info.frame_count:
         raise TrackingError(f"{video_path}: frames [{start_frame}, {stop_frame}) are not a stretch of the video's "

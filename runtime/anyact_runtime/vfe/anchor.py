@@ -1,0 +1,189 @@
+"""Re-anchoring clicked-keypoint tracks on a confident pose detector (issue 11 §1).
+
+The patch tracker drifts on real footage (a squatting person: frame-0 PCK 0.57), while BlazePose
+finds a person's joints in every frame (PCK 0.996 on the same clip). This module lets the
+detector re-anchor the tracks, but only where it is finding *the clicked character*:
+
+1. **At the keyframes** the user's clicks are the truth. BlazePose runs on each keyframe (up to
+   :data:`MAX_CHECK_KEYFRAMES`), its first crop placed on the clicked points, and each clicked
+   joint it reports is compared with the click: it agrees within :data:`AGREE_PCK` of the clicked
+   points' box diagonal. The detector is used only if at least :data:`MIN_AGREE` of at least
+   :data:`MIN_CHECKS` comparisons agree (a dog, a bird, or a person beside the clicked dog fail
+   here, and the clip is left to the tracker at the cost of those few detections). If it agrees
+   better with left and right swapped, its sides are swapped for the whole clip (the user's labels
+   win).
+2. **Over the clip** it runs on every cue frame. A frame's detection is refused when its joints
+   lie, in median, more than :data:`FRAME_GATE` diagonals from the joints the tracker holds in that
+   frame (the detector jumped to someone else). Elsewhere every joint the detector reports
+   confidently replaces the track; joints it does not report keep the track. Clicked points on the
+   keyframes are never changed.
+
+:func:`reanchor` is the numpy core (known-answer tests); :func:`reanchor_with_blazepose` runs it on a
+clip for :func:`~anyact_runtime.vfe.router.extract_cue`.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..motion.skeleton import CUE_JOINT_NAMES
+
+__all__ = ["AGREE_PCK", "MIN_AGREE", "MIN_CHECKS", "FRAME_GATE", "MAX_CHECK_KEYFRAMES", "SIDE_SWAP",
+           "Agreement", "box_diagonal", "agreement", "reanchor", "reanchor_with_blazepose"]
+
+AGREE_PCK = 0.1          # a detection agrees with a click within 0.1 of the clicked box diagonal
+MIN_AGREE = 0.6          # share of the keyframe comparisons that must agree
+MIN_CHECKS = 3           # comparisons needed before the detector is trusted at all
+FRAME_GATE = 0.3         # a frame's detection this far (median, in diagonals) from the track is someone else
+MAX_CHECK_KEYFRAMES = 5  # keyframes the detector is checked on
+# cue joint index -> the index of the same joint on the other side
+SIDE_SWAP = np.array([CUE_JOINT_NAMES.index(n.replace("l_", "R_").replace("r_", "l_").replace("R_", "r_"))
+                      for n in CUE_JOINT_NAMES])
+
+
+@dataclass
+class Agreement:
+    accepted: bool
+    swapped: bool
+    agree: float       # share of comparisons that agree (with the chosen sides)
+    checks: int        # clicked joints the detector reported at the checked keyframes
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+
+
+def box_diagonal(points) -> float:
+    """The diagonal of the clicked points' bounding box, in pixels (points: (N, 2))."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 2:
+        return 0.0
+    return float(np.hypot(*(p.max(0) - p.min(0))))
+
+
+def agreement(det_joints: np.ndarray, det_mask: np.ndarray, clicked_joints: np.ndarray,
+              clicked_mask: np.ndarray, diag: float) -> Agreement:
+    """Compare detections with the clicks at K keyframes: all arrays (K, 10[, 2]) in cue order."""
+    det_joints, clicked_joints = np.asarray(det_joints, float), np.asarray(clicked_joints, float)
+    det_mask, clicked_mask = np.asarray(det_mask, bool), np.asarray(clicked_mask, bool)
+    if not diag > 0:
+        return Agreement(False, False, 0.0, 0, "the clicked points span no box")
+    best = None
+    for swapped in (False, True):
+        dj = det_joints[:, SIDE_SWAP] if swapped else det_joints
+        dm = det_mask[:, SIDE_SWAP] if swapped else det_mask
+        both = dm & clicked_mask
+        n = int(both.sum())
+        hits = int((np.hypot(*(dj - clicked_joints).transpose(2, 0, 1)) <= AGREE_PCK * diag)[both].sum())
+        share = hits / n if n else 0.0
+        if best is None or share > best[0]:
+            best = (share, swapped, n)
+    share, swapped, n = best
+    if n < MIN_CHECKS:
+        return Agreement(False, swapped, share, n, f"the detector reported {n} of the clicked joints "
+                                                   f"(at least {MIN_CHECKS} needed)")
+    if share < MIN_AGREE:
+        return Agreement(False, swapped, share, n, f"the detector agreed with {share:.0%} of the clicks "
+                                                   f"({MIN_AGREE:.0%} needed): it is not finding this character")
+    return Agreement(True, swapped, share, n, "agrees with the clicks")
+
+
+def reanchor(track_joints: np.ndarray, track_mask: np.ndarray, det_joints: np.ndarray, det_mask: np.ndarray,
+             diag: float, keep: np.ndarray | None = None, swapped: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Fuse a track (F, 10, 2) / (F, 10) with detections of the same frames (see the module
+    docstring). ``keep``: (F, 10) bool of entries never changed (the clicks). Returns joints,
+    mask and counts."""
+    tj, tm = np.asarray(track_joints, np.float32), np.asarray(track_mask, bool)
+    dj, dm = np.asarray(det_joints, np.float32), np.asarray(det_mask, bool)
+    if tj.shape != dj.shape or tm.shape != dm.shape or tj.shape[:2] != tm.shape:
+        raise ValueError(f"track {tj.shape}/{tm.shape} and detections {dj.shape}/{dm.shape} must match")
+    if swapped:
+        dj, dm = dj[:, SIDE_SWAP], dm[:, SIDE_SWAP]
+    keep = np.zeros_like(tm) if keep is None else np.asarray(keep, bool)
+    dist = np.hypot(*(dj - tj).transpose(2, 0, 1))  # (F, 10)
+    refused = np.zeros(len(tj), bool)
+    for i in range(len(tj)):
+        both = tm[i] & dm[i]
+        if both.sum() >= 2 and np.median(dist[i][both]) > FRAME_GATE * diag:
+            refused[i] = True
+    use = dm & ~refused[:, None] & ~keep
+    joints = np.where(use[..., None], dj, tj)
+    mask = tm | use
+    joints = np.where(mask[..., None], joints, 0.0).astype(np.float32)
+    stats = {"frames_refused": int(refused.sum()), "entries_replaced": int((use & tm).sum()),
+             "entries_recovered": int((use & ~tm).sum()), "frames": len(tj)}
+    return joints, mask, stats
+
+
+def _clicked_arrays(kf) -> tuple[np.ndarray, np.ndarray]:
+    joints = np.zeros((len(CUE_JOINT_NAMES), 2), np.float64)
+    mask = np.zeros(len(CUE_JOINT_NAMES), bool)
+    for j, n in enumerate(CUE_JOINT_NAMES):
+        if n in kf.points:
+            joints[j], mask[j] = kf.points[n], True
+    return joints, mask
+
+
+class _SeededHead:
+    """A head whose first crop is placed on given points (then it follows its own landmarks)."""
+
+    def __init__(self, head, box):
+        self.head, self.kind, self.box = head, head.kind, box
+
+    def detect(self, frame, threshold, box):
+        if box is None and self.box is not None:
+            box, self.box = self.box, None
+        return self.head.detect(frame, threshold, box)
+
+
+def reanchor_with_blazepose(video, cue, keyframes, info, first: int, stop: int, stride: int,
+                            model_dir=None, progress=None):
+    """Re-anchor a tracked cue (cue frame ``i`` = video frame ``first + i * stride``) on BlazePose,
+    if BlazePose agrees with the clicks. Returns ``(cue, report)``; the cue is unchanged when the
+    detector is not used (``report["used"]`` False and ``report["reason"]`` says why)."""
+    from ..cue.cue import Cue
+    from ..cue.keypoint_sets import to_cue
+    from .blazepose import BlazePoseHead, box_from_points
+    from .heads import THRESHOLD, detect_clip
+    from .video import iter_frames
+
+    if not BlazePoseHead.available(model_dir):
+        return cue, {"detector": "blazepose", "used": False, "reason": "the BlazePose graph is not installed"}
+    kfs = [k for k in keyframes if first <= k.frame < stop][:MAX_CHECK_KEYFRAMES]
+    if not kfs:
+        return cue, {"detector": "blazepose", "used": False, "reason": "no keyframe in the stretch"}
+    diag = float(np.median([box_diagonal(list(k.points.values())) for k in kfs]))
+    head = BlazePoseHead(model_dir)
+    by_frame = {k.frame: k for k in kfs}
+    det_j, det_m, cl_j, cl_m = [], [], [], []
+    for f, frame in iter_frames(video, frames=sorted(by_frame), info=info, max_seconds=None):
+        p, c, _ = head.detect(frame, THRESHOLD, box_from_points(by_frame[f].points))
+        jp, jc = to_cue(p[None], c[None], "human", THRESHOLD)
+        det_j.append(jp[0]); det_m.append(jc[0] >= THRESHOLD)
+        cj, cm = _clicked_arrays(by_frame[f])
+        cl_j.append(cj); cl_m.append(cm)
+    ag = agreement(np.stack(det_j), np.stack(det_m), np.stack(cl_j), np.stack(cl_m), diag)
+    report = {"detector": "blazepose", "used": ag.accepted, **ag.to_dict(), "diag_px": round(diag, 1)}
+    if not ag.accepted:
+        return cue, report
+    frames = range(first, stop, stride)
+    seeded = _SeededHead(head, box_from_points(kfs[0].points))
+    if progress is not None:
+        with progress.stage("re-anchoring on BlazePose", len(frames)) as tick:
+            dj, dm, _ = detect_clip(seeded, (fr for _, fr in iter_frames(video, stride, info=info, start=first, stop=stop,
+                                                                          max_seconds=None)), cue.fps, progress=tick)
+    else:
+        dj, dm, _ = detect_clip(seeded, (fr for _, fr in iter_frames(video, stride, info=info, start=first, stop=stop,
+                                                                      max_seconds=None)), cue.fps)
+    n = min(len(dj), len(cue.joints))
+    keep = np.zeros(cue.mask.shape, bool)
+    for k in keyframes:
+        if first <= k.frame < stop and (k.frame - first) % stride == 0:
+            i = (k.frame - first) // stride
+            if i < len(keep):
+                keep[i] = _clicked_arrays(k)[1]
+    joints, mask = cue.joints.copy(), cue.mask.copy()
+    joints[:n], mask[:n], stats = reanchor(cue.joints[:n], cue.mask[:n], dj[:n], dm[:n], diag, keep[:n], ag.swapped)
+    report.update(stats)
+    return Cue(joints=joints, mask=mask, fps=cue.fps, size=cue.size), report
