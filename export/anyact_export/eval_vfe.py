@@ -21,6 +21,9 @@ Rows per clip:
 * ``track, keyframes every 1 s``: keyframes = the annotated frames on whole seconds
   (``round(k * fps)``), scored on the annotated frames between them (never on a keyframe);
   ``valid share``: the cue's mask over all frames and the joints the keyframes give;
+* ``track + BlazePose re-anchoring, frame-0 keypoints`` / ``..., keyframes every 1 s``: the product
+  path, ``extract_cue(video, keypoints)``: the same tracks, re-anchored on BlazePose where it agrees
+  with the clicks (:mod:`anyact_runtime.vfe.anchor`; the note says whether it was used);
 * ``human head`` / ``animal head``: the synthetic-trained heads (``models/vfe/{human,animal}.onnx``)
   on every frame (:func:`~anyact_runtime.vfe.heads.detect_clip`);
 * ``blazepose (first box from frame-0 keypoints)``: :class:`~anyact_runtime.vfe.blazepose.BlazePoseHead`,
@@ -127,6 +130,16 @@ def run_tracking(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.nd
     return cue.joints, cue.mask, time.perf_counter() - t0
 
 
+def run_product(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.ndarray, float, str]:
+    """``extract_cue(video, keypoints)``: tracking + re-anchoring, as the product runs it."""
+    from anyact_runtime.vfe.router import extract_cue
+    t0 = time.perf_counter()
+    cue, info = extract_cue(video, _keyframes(clip_ref, frames), max_seconds=None, allow_sparse=True)
+    r = info.get("reanchor") or {}
+    how = "re-anchored on BlazePose" if r.get("used") else f"not re-anchored ({r.get('reason', 'no report')})"
+    return cue.joints, cue.mask, time.perf_counter() - t0, how
+
+
 def run_head(video: Path, head) -> tuple[np.ndarray, np.ndarray, float]:
     from anyact_runtime.vfe.heads import detect_clip
     from anyact_runtime.vfe.video import iter_frames, probe
@@ -206,6 +219,10 @@ def evaluate(shared: Path, ref: dict, clips=None, log=print) -> dict:
         valid = float(m[:, [_IDX[n] for n in given]].mean())
         rows["track, keyframes every 1 s"] = {**score(c, j, m, set(ann_frames) - set(keys)), "seconds": round(s, 1),
                                               "keyframes": keys, "valid_share": round(valid, 3)}
+        for label, frames in (("frame-0 keypoints", [first]), ("keyframes every 1 s", keys)):
+            j, m, s, how = run_product(video, c, frames)
+            rows[f"track + BlazePose re-anchoring, {label}"] = {**score(c, j, m, set(ann_frames) - set(frames)),
+                                                               "seconds": round(s, 1), "picked": how}
         for kind in ("human", "animal"):
             j, m, s = run_head(video, KeypointHead(kind))
             rows[f"{kind} head"] = {**score(c, j, m), "seconds": round(s, 1)}
@@ -258,7 +275,8 @@ def markdown(res: dict) -> str:
             if "valid_share" in row:
                 notes.append(f"valid share {row['valid_share']:.2f}; keyframes {row['keyframes']}")
             if "picked" in row:
-                notes.append(f"picked {row['picked']}")
+                notes.append(row["picked"] if row["picked"].startswith(("re-anchored", "not re-anchored"))
+                             else f"picked {row['picked']}")
             if "seconds" in row:
                 notes.append(f"{row['seconds']} s")
             lines.append(f"| {name} | **{row['pck']:.3f}** | {row['hits']} / {row['annotated']} | {row['reported_share']:.2f} | "
