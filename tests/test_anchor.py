@@ -55,7 +55,7 @@ def test_agreement_accepts_swaps_and_refuses():
 def test_reanchor_replaces_drift_keeps_clicks_and_refuses_jumps():
     f = 6
     truth = person(f, seed=1)
-    track = truth + np.linspace(0, 40, f)[:, None, None]  # drifts away frame by frame
+    track = truth + np.linspace(0, 75, f)[:, None, None]  # drifts away frame by frame (21 px a frame)
     tmask = np.ones((f, J), bool)
     tmask[4, 3] = False  # the tracker lost the left wrist in frame 4
     det = truth.copy()
@@ -73,6 +73,9 @@ def test_reanchor_replaces_drift_keeps_clicks_and_refuses_jumps():
     np.testing.assert_allclose(joints[5], track[5], atol=1e-4)  # the jumped frame keeps the track
     j2, _, _ = A.reanchor(track, tmask, det[:, A.SIDE_SWAP], dmask[:, A.SIDE_SWAP], diag, keep, swapped=True)
     np.testing.assert_allclose(j2, joints, atol=1e-4)  # swapped detections, swapped back
+    close = track + 3.0  # a detection a few pixels off a good track: the track is kept
+    j3, m3, st3 = A.reanchor(track, tmask, close, dmask, diag)
+    assert st3["entries_replaced"] == 0 and st3["entries_recovered"] == 1 and (j3[tmask] == track[tmask].astype(np.float32)).all()
     with pytest.raises(ValueError, match="must match"):
         A.reanchor(track[:3], tmask, det, dmask, diag)
 

@@ -123,7 +123,7 @@ def cmd_generate(args) -> dict:
     info: dict = {}
     motion = generate(text=text, seconds=args.seconds, seed=args.seed, cue=args.cue, video=args.video,
                       keypoints=args.keypoints, stride=args.stride, extract=args.extract, info=info,
-                      start=args.start, end=args.end, allow_sparse=args.allow_sparse,
+                      start=args.start, end=args.end, allow_sparse=args.allow_sparse, reanchor=args.reanchor,
                       progress=_progress(args), steps=args.steps, cond_scale=args.cond_scale,
                       cue_scale=args.cue_scale, temperature=args.temperature, candidates=args.candidates, refine=args.refine,
                       jump_height=args.jump_height, arm_spread=args.arm_spread, path=path)
@@ -155,7 +155,7 @@ def cmd_cue(args) -> dict:
     from .vfe.router import extract_cue
 
     cue, info = extract_cue(args.video, args.keypoints, path=args.extract, stride=args.stride, progress=_progress(args),
-                            start=args.start, end=args.end, allow_sparse=args.allow_sparse)
+                            start=args.start, end=args.end, allow_sparse=args.allow_sparse, reanchor=args.reanchor)
     cue.save(args.output)
     res = {"output": str(args.output), "frames": cue.num_frames, "fps": cue.fps, "size": list(cue.size), **info}
     if args.overlay:
@@ -183,6 +183,9 @@ def _stretch_args(p) -> None:
     p.add_argument("--end", type=float, default=None, help="with --video: end of the stretch to use (seconds)")
     p.add_argument("--allow-sparse", action="store_true",
                    help="with --video: go on even if less than 60%% of the extracted cue is valid")
+    p.add_argument("--no-reanchor", dest="reanchor", action="store_false",
+                   help="with --video and --keypoints: keep the tracks as tracked (by default BlazePose re-anchors "
+                        "them where it agrees with the clicks)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,15 +8,18 @@ detector re-anchor the tracks, but only where it is finding *the clicked charact
    :data:`MAX_CHECK_KEYFRAMES`), its first crop placed on the clicked points, and each clicked
    joint it reports is compared with the click: it agrees within :data:`AGREE_PCK` of the clicked
    points' box diagonal. The detector is used only if at least :data:`MIN_AGREE` of at least
-   :data:`MIN_CHECKS` comparisons agree (a dog, a bird, or a person beside the clicked dog fail
+   :data:`MIN_CHECKS` comparisons agree, and only if the clicks span at least :data:`MIN_DIAG_PX`
+   (a dog, a bird, or a person beside the clicked dog fail
    here, and the clip is left to the tracker at the cost of those few detections). If it agrees
    better with left and right swapped, its sides are swapped for the whole clip (the user's labels
    win).
 2. **Over the clip** it runs on every cue frame. A frame's detection is refused when its joints
    lie, in median, more than :data:`FRAME_GATE` diagonals from the joints the tracker holds in that
-   frame (the detector jumped to someone else). Elsewhere every joint the detector reports
-   confidently replaces the track; joints it does not report keep the track. Clicked points on the
-   keyframes are never changed.
+   frame (the detector jumped to someone else). Elsewhere a joint the detector reports confidently
+   replaces the track where the track has drifted more than :data:`REPLACE_BEYOND` diagonals from
+   it, or was lost; a track that stays close is kept (on good texture the tracker is sub-pixel,
+   and the detector's joint centres sit a few pixels from ours). Joints the detector does not
+   report keep the track. Clicked points on the keyframes are never changed.
 
 :func:`reanchor` is the numpy core (known-answer tests); :func:`reanchor_with_blazepose` runs it on a
 clip for :func:`~anyact_runtime.vfe.router.extract_cue`.
@@ -29,14 +32,20 @@ import numpy as np
 
 from ..motion.skeleton import CUE_JOINT_NAMES
 
-__all__ = ["AGREE_PCK", "MIN_AGREE", "MIN_CHECKS", "FRAME_GATE", "MAX_CHECK_KEYFRAMES", "SIDE_SWAP",
+__all__ = ["AGREE_PCK", "MIN_AGREE", "MIN_CHECKS", "FRAME_GATE", "REPLACE_BEYOND", "MAX_CHECK_KEYFRAMES", "MIN_DIAG_PX",
+           "SIDE_SWAP",
            "Agreement", "box_diagonal", "agreement", "reanchor", "reanchor_with_blazepose"]
 
 AGREE_PCK = 0.1          # a detection agrees with a click within 0.1 of the clicked box diagonal
 MIN_AGREE = 0.6          # share of the keyframe comparisons that must agree
 MIN_CHECKS = 3           # comparisons needed before the detector is trusted at all
 FRAME_GATE = 0.3         # a frame's detection this far (median, in diagonals) from the track is someone else
+REPLACE_BEYOND = 0.05    # a tracked joint this far (in diagonals) from a confident detection has drifted
 MAX_CHECK_KEYFRAMES = 5  # keyframes the detector is checked on
+# Characters whose clicked points span less than this (pixels) are left to the tracker: on a
+# 428x240 test render (diagonal 129 px) BlazePose passes the keyframe check yet its joints are a
+# median 5.1 px off over the clip, against 0.35 px for the tracker (tests/test_cue_cli.py's clip).
+MIN_DIAG_PX = 200.0
 # cue joint index -> the index of the same joint on the other side
 SIDE_SWAP = np.array([CUE_JOINT_NAMES.index(n.replace("l_", "R_").replace("r_", "l_").replace("R_", "r_"))
                       for n in CUE_JOINT_NAMES])
@@ -107,7 +116,7 @@ def reanchor(track_joints: np.ndarray, track_mask: np.ndarray, det_joints: np.nd
         both = tm[i] & dm[i]
         if both.sum() >= 2 and np.median(dist[i][both]) > FRAME_GATE * diag:
             refused[i] = True
-    use = dm & ~refused[:, None] & ~keep
+    use = dm & ~refused[:, None] & ~keep & (~tm | (dist > REPLACE_BEYOND * diag))
     joints = np.where(use[..., None], dj, tj)
     mask = tm | use
     joints = np.where(mask[..., None], joints, 0.0).astype(np.float32)
@@ -154,6 +163,9 @@ def reanchor_with_blazepose(video, cue, keyframes, info, first: int, stop: int, 
     if not kfs:
         return cue, {"detector": "blazepose", "used": False, "reason": "no keyframe in the stretch"}
     diag = float(np.median([box_diagonal(list(k.points.values())) for k in kfs]))
+    if diag < MIN_DIAG_PX:
+        return cue, {"detector": "blazepose", "used": False, "diag_px": round(diag, 1),
+                     "reason": f"the clicked points span {diag:.0f} px (at least {MIN_DIAG_PX:.0f} px needed for the detector)"}
     head = BlazePoseHead(model_dir)
     by_frame = {k.frame: k for k in kfs}
     det_j, det_m, cl_j, cl_m = [], [], [], []
