@@ -80,6 +80,8 @@ bench: $(VENV)/.full
 	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_export.bench_e2e --seconds 10 --json results/bench_e2e.json
 	$(PY) -m anyact_runtime.server.bench --jobs 10 --json results/bench_server.json
 	$(PY) -m anyact_runtime.server.bench --hostile --json results/bench_server_hostile.json
+	$(PY) -m anyact_runtime.server.bench --batch --jobs 20 --json results/bench_batch.json
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_runtime.server.bench --preview-memory --jobs 8 --json results/bench_preview_memory.json
 
 # ---- motion condition learning (issues 4 and 10) ---------------------------------------------
 # The base generator is frozen and shipped (models/base); its torch modules are recovered exactly
