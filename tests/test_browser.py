@@ -413,9 +413,11 @@ def test_sparse_cue_job_marks_the_lost_spans_and_allow_sparse_goes_on(browser, t
         before = el("job-id").text
         el("rerun").click()
         wait_for(lambda: el("job-id").text not in ("", "–", before), what="a new job id")
-        final = wait_for(lambda: el("status").get_attribute("data-status") in ("done", "failed")
-                         and el("status").get_attribute("data-status"), timeout=120, what="the job")
-        job = srv.json("GET", f"/jobs/{el('job-id').text}")[1]
+        new_id = el("job-id").text
+        final = wait_for(lambda: srv.json("GET", f"/jobs/{new_id}")[1]["status"] in ("done", "failed")
+                         and srv.json("GET", f"/jobs/{new_id}")[1]["status"], timeout=120, what="the re-run job")
+        wait_for(lambda: el("status").get_attribute("data-status") == final, what="the page showing the re-run's state")
+        job = srv.json("GET", f"/jobs/{new_id}")[1]
         assert job["options"].get("allow_sparse") is True
         if final == "failed" and not CUE_MODEL.is_file() and not os.environ.get("CI"):
             pytest.skip("the cue adapter is not exported yet")

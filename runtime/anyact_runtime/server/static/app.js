@@ -488,12 +488,15 @@ async function submit() {
   }
   form.append("options", JSON.stringify(opts));
   $("submit").disabled = true;
+  // the previous job's state must not be read as this one's (a re-run after a failed job)
+  $("status").dataset.status = "uploading";
   setText("status", "uploading…");
   try {
     const r = await fetch("/jobs", { method: "POST", body: form });
     if (r.status !== 202) {
       const msg = await readError(r);
       setText("status", `rejected (${r.status})`);
+      $("status").dataset.status = "rejected";
       showMessage(msg, "error");
       return;
     }
@@ -501,9 +504,11 @@ async function submit() {
     state.job = j.id;
     setText("job-id", j.id);
     setText("status", "queued");
+    $("status").dataset.status = "queued";
     poll();
   } catch (e) {
     setText("status", "error");
+    $("status").dataset.status = "error";
     showMessage(String(e), "error");
   } finally {
     $("submit").disabled = false;
