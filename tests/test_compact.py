@@ -15,6 +15,7 @@ onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
 from anyact_export import compact as C  # noqa: E402
+from anyact_export import fp16_storage as S  # noqa: E402
 from anyact_runtime.resources import MODEL_KINDS, models_dir  # noqa: E402
 from anyact_runtime.sessions import session  # noqa: E402
 
@@ -57,10 +58,10 @@ def test_store_fp16_is_fp32_compute_on_rounded_weights(tiny_base, tmp_path):
     assert rep["converted"] > 0 and rep["bytes_after"] < 0.75 * rep["bytes_before"]
     m = onnx.load(str(dst))
     assert C.storage(m) == "fp16" and C.storage(onnx.load(str(src))) == "fp32"
-    big = [t for t in m.graph.initializer if np.prod(t.dims) >= C.MIN_ELEMENTS]
+    big = [t for t in m.graph.initializer if np.prod(t.dims) >= S.MIN_ELEMENTS]
     assert big and all(t.data_type == TensorProto.FLOAT16 for t in big)
     small = [t for t in m.graph.initializer if t.data_type == TensorProto.FLOAT]
-    assert small and all(np.prod(t.dims) < C.MIN_ELEMENTS for t in small)  # biases, norms stay fp32
+    assert small and all(np.prod(t.dims) < S.MIN_ELEMENTS for t in small)  # biases, norms stay fp32
     casts = [n for n in m.graph.node if n.op_type == "Cast" and n.name.startswith("fp16_storage_cast")]
     assert len(casts) == rep["converted"] and all(a.i == TensorProto.FLOAT for n in casts for a in n.attribute)
     assert [o.type.tensor_type.elem_type for o in m.graph.output] == [TensorProto.FLOAT]
@@ -68,7 +69,7 @@ def test_store_fp16_is_fp32_compute_on_rounded_weights(tiny_base, tmp_path):
     ref = onnx.load(str(src))
     for t in ref.graph.initializer:
         a = numpy_helper.to_array(t)
-        if a.dtype == np.float32 and a.size >= C.MIN_ELEMENTS:
+        if a.dtype == np.float32 and a.size >= S.MIN_ELEMENTS:
             t.CopyFrom(numpy_helper.from_array(a.astype(np.float16).astype(np.float32), t.name))
     onnx.save(ref, str(tmp_path / "rounded.onnx"))
     feeds = _mask_feeds()
@@ -77,7 +78,7 @@ def test_store_fp16_is_fp32_compute_on_rounded_weights(tiny_base, tmp_path):
     full = session(src).run(None, feeds)[0]
     assert 0 < np.abs(got - full).max() < 1e-2 * np.abs(full).max()
     # readers of weights by name find every one, with the values the graph computes with
-    w = C.fp32_initializers(dst)
+    w = S.fp32_initializers(dst)
     ref_w = {t.name: numpy_helper.to_array(t) for t in ref.graph.initializer}
     assert w.keys() == ref_w.keys()
     assert all(w[k].dtype == ref_w[k].dtype and np.array_equal(w[k], ref_w[k]) for k in w)
@@ -98,7 +99,7 @@ def test_residual_storage_is_closer_to_fp32(tiny_base, tmp_path):
     assert sum(t.data_type == TensorProto.INT8 for t in m.graph.initializer) == r24["converted"]
     # every converted weight is there under its own name (its fp16 part)
     by_name = {t.name: t for t in m.graph.initializer}
-    big = [t.name for t in onnx.load(str(src)).graph.initializer if np.prod(t.dims) >= C.MIN_ELEMENTS]
+    big = [t.name for t in onnx.load(str(src)).graph.initializer if np.prod(t.dims) >= S.MIN_ELEMENTS]
     assert big and all(by_name[n].data_type == TensorProto.FLOAT16 for n in big)
     rng = np.random.default_rng(2)
     feeds = {"tokens": rng.integers(0, 24, (2, 6, 3)), "q": np.array([1, 2]),
@@ -111,7 +112,7 @@ def test_residual_storage_is_closer_to_fp32(tiny_base, tmp_path):
     assert 0 < e24 < e16 / 10, (e16, e24)
     # fp32_initializers gives exactly the weights the session folds: a plain fp32 graph made of
     # them computes the same numbers, and they are close to the original weights
-    w = C.fp32_initializers(tmp_path / "r24.onnx")
+    w = S.fp32_initializers(tmp_path / "r24.onnx")
     orig = onnx.load(str(src))
     for t in orig.graph.initializer:
         a = numpy_helper.to_array(t)

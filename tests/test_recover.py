@@ -27,8 +27,9 @@ pytestmark = pytest.mark.torch
 
 try:
     from anyact_export import compact as C
+    from anyact_export import fp16_storage as S
 except ImportError:  # the compact storage is not there (yet)
-    C = None
+    C = S = None
 
 GRAPHS = ("base/mask_transformer.onnx", "base/residual_transformer.onnx", "base/decoder.onnx",
           "condition/mask_transformer_cue.onnx")
@@ -107,7 +108,7 @@ def _assert_weights(got: dict, want: dict, storage: str, keys=None):
     for k in keys:
         a, b = got[k].float(), want[k].float()
         assert a.shape == b.shape, k
-        if storage == FP32 or b.numel() < C.MIN_ELEMENTS:
+        if storage == FP32 or b.numel() < S.MIN_ELEMENTS:
             assert torch.equal(a, b), (k, float((a - b).abs().max()))
             continue
         big += 1

@@ -5,7 +5,7 @@
 Steps: ``npm pack @mediapipe/pose`` into a temporary folder (or ``--package DIR`` with the
 unpacked package), ``tf2onnx`` 1.17 ``--tflite pose_landmark_<variant>.tflite --opset 17``
 (``numpy.product`` is aliased to ``numpy.prod`` first: tf2onnx still calls it, numpy 2 removed
-it), weights stored as fp16 + int8 residual (:func:`anyact_export.compact.store_fp16`, compute
+it), weights stored as fp16 + int8 residual (:func:`anyact_export.fp16_storage.store_fp16`, compute
 stays fp32), a parity check against the TFLite original (PyPI ``ai-edge-litert``: landmarks of
 random crops and of a synthetic render, in pixels of the 256-px crop), and the card
 ``blazepose.json`` beside the graph.
@@ -124,7 +124,7 @@ def main(argv=None) -> int:
         if args.storage == "fp32":
             graph.write_bytes(fp32.read_bytes())
         else:
-            from anyact_export.compact import store_fp16
+            from anyact_export.fp16_storage import store_fp16
             store_fp16(fp32, graph, residual=args.storage == "fp16+int8")
         par32 = parity(tflite, fp32)
         par = parity(tflite, graph)

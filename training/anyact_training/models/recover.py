@@ -37,7 +37,7 @@ class RecoveryError(AnyActError):
     pass
 
 
-STORAGE_NODE_PREFIX = "fp16_storage_"  # the nodes of anyact_export.compact.store_fp16
+STORAGE_NODE_PREFIX = "fp16_storage_"  # the nodes of anyact_export.fp16_storage.store_fp16
 
 
 def graph_weights(path: Path) -> dict[str, np.ndarray]:
