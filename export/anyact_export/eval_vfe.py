@@ -152,27 +152,16 @@ def run_head(video: Path, head) -> tuple[np.ndarray, np.ndarray, float]:
 def run_blazepose(video: Path, points: dict | None) -> tuple[np.ndarray, np.ndarray, float]:
     """BlazePose over the clip; the first crop from ``points`` (clicked keypoints) or, with None,
     from the synthetic human head."""
+    from anyact_runtime.vfe.anchor import SeededHead
     from anyact_runtime.vfe.blazepose import BlazePoseHead, box_from_points
     from anyact_runtime.vfe.heads import KeypointHead, detect_clip
     from anyact_runtime.vfe.video import iter_frames, probe
     info = probe(video, max_seconds=None)
     head = BlazePoseHead(first_box=KeypointHead("human"))
     t0 = time.perf_counter()
-    first = box_from_points(points) if points else None
-
-    class _Seeded:  # detect_clip passes the previous box: seed the first frame's with the clicked one
-        kind = head.kind
-
-        def __init__(self):
-            self.started = False
-
-        def detect(self, frame, threshold, box):
-            if not self.started:
-                self.started = True
-                box = box if box is not None else first
-            return head.detect(frame, threshold, box)
-
-    joints, mask, _ = detect_clip(_Seeded(), (f for _, f in iter_frames(video, max_seconds=None, info=info)), info.fps)
+    first = box_from_points(points) if points else None  # the first crop from the clicked points
+    frames = (f for _, f in iter_frames(video, max_seconds=None, info=info))
+    joints, mask, _ = detect_clip(SeededHead(head, first), frames, info.fps)
     return joints, mask, time.perf_counter() - t0
 
 

@@ -34,7 +34,7 @@ from ..motion.skeleton import CUE_JOINT_NAMES
 
 __all__ = ["AGREE_PCK", "MIN_AGREE", "MIN_CHECKS", "FRAME_GATE", "REPLACE_BEYOND", "MAX_CHECK_KEYFRAMES", "MIN_DIAG_PX",
            "SIDE_SWAP",
-           "Agreement", "box_diagonal", "agreement", "reanchor", "reanchor_with_blazepose"]
+           "Agreement", "SeededHead", "box_diagonal", "agreement", "reanchor", "reanchor_with_blazepose"]
 
 AGREE_PCK = 0.1          # a detection agrees with a click within 0.1 of the clicked box diagonal
 MIN_AGREE = 0.6          # share of the keyframe comparisons that must agree
@@ -134,8 +134,9 @@ def _clicked_arrays(kf) -> tuple[np.ndarray, np.ndarray]:
     return joints, mask
 
 
-class _SeededHead:
-    """A head whose first crop is placed on given points (then it follows its own landmarks)."""
+class SeededHead:
+    """A head whose first crop is ``box`` (e.g. :func:`~.blazepose.box_from_points` of clicked
+    keypoints); after that it follows its own landmarks."""
 
     def __init__(self, head, box):
         self.head, self.kind, self.box = head, head.kind, box
@@ -153,6 +154,7 @@ def reanchor_with_blazepose(video, cue, keyframes, info, first: int, stop: int, 
     detector is not used (``report["used"]`` False and ``report["reason"]`` says why)."""
     from ..cue.cue import Cue
     from ..cue.keypoint_sets import to_cue
+    from ..progress import QUIET
     from .blazepose import BlazePoseHead, box_from_points
     from .heads import THRESHOLD, detect_clip
     from .video import iter_frames
@@ -180,14 +182,10 @@ def reanchor_with_blazepose(video, cue, keyframes, info, first: int, stop: int, 
     if not ag.accepted:
         return cue, report
     frames = range(first, stop, stride)
-    seeded = _SeededHead(head, box_from_points(kfs[0].points))
-    if progress is not None:
-        with progress.stage("re-anchoring on BlazePose", len(frames)) as tick:
-            dj, dm, _ = detect_clip(seeded, (fr for _, fr in iter_frames(video, stride, info=info, start=first, stop=stop,
-                                                                          max_seconds=None)), cue.fps, progress=tick)
-    else:
+    seeded = SeededHead(head, box_from_points(kfs[0].points))
+    with (progress or QUIET).stage("re-anchoring on BlazePose", len(frames)) as tick:
         dj, dm, _ = detect_clip(seeded, (fr for _, fr in iter_frames(video, stride, info=info, start=first, stop=stop,
-                                                                      max_seconds=None)), cue.fps)
+                                                                      max_seconds=None)), cue.fps, progress=tick)
     n = min(len(dj), len(cue.joints))
     keep = np.zeros(cue.mask.shape, bool)
     for k in keyframes:
