@@ -96,6 +96,29 @@ def wait_for(fn, timeout=30.0, what="condition"):
     raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
+def open_page(d, srv):
+    """The page of ``srv`` in the driver, once its health line says ready; returns el(id)."""
+    from selenium.webdriver.common.by import By
+    d.get(f"http://127.0.0.1:{srv.port}/")
+    el = lambda i: d.find_element(By.ID, i)  # noqa: E731
+    wait_for(lambda: "ready" in el("health").text, what="the health line")
+    return el
+
+
+def clip_clicker(d, el, clip):
+    """click_at(x, y): a click on the overlay at the clip's native pixel (x, y)."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    overlay = el("overlay")
+    w_css, h_css = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.width, r.height];",
+                                    overlay)
+    W, H = clip.size
+
+    def click_at(x, y):
+        dx, dy = int(round(x * w_css / W - w_css / 2)), int(round(y * h_css / H - h_css / 2))
+        ActionChains(d).move_to_element_with_offset(overlay, dx, dy).click().perform()
+    return click_at
+
+
 def test_upload_click_submit_download(browser, tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
@@ -259,28 +282,18 @@ def test_lost_spans_on_the_scrub_bar_and_a_keyframe_there(browser, tmp_path):
     slider, exactly as the job result gives them; clicking the span seeks to its middle frame and
     selects the joint, the user clicks it there (a keyframe, marked on the bar too) and re-runs;
     the new job's report no longer has that frame lost."""
-    from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
     clip_path, clip = webm_clip(tmp_path)
     srv = ServerProcess(tmp_path / "data", workers=1).start()
     try:
         d = browser
-        d.get(f"http://127.0.0.1:{srv.port}/")
-        el = lambda i: d.find_element(By.ID, i)  # noqa: E731
-        wait_for(lambda: "ready" in el("health").text, what="the health line")
+        el = open_page(d, srv)
         assert not el("lost-bar").is_displayed() and not el("honesty").is_displayed()
         el("video-file").send_keys(str(clip_path))
         wait_for(lambda: "40 frames" in el("video-info").text, what="the probe")
         wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
-        overlay = el("overlay")
-        w_css, h_css = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.width, r.height];",
-                                        overlay)
-        W, H = clip.size
-
-        def click_at(x, y):
-            dx, dy = int(round(x * w_css / W - w_css / 2)), int(round(y * h_css / H - h_css / 2))
-            ActionChains(d).move_to_element_with_offset(overlay, dx, dy).click().perform()
+        click_at = clip_clicker(d, el, clip)
 
         names = [n for n in ("root", "head", "l_elbow", "r_elbow", "r_wrist", "l_knee", "r_knee")
                  if clip.visible[0, ("root", "head", "l_elbow", "l_wrist", "r_elbow", "r_wrist", "l_knee",
@@ -358,26 +371,17 @@ def test_sparse_cue_job_marks_the_lost_spans_and_allow_sparse_goes_on(browser, t
     report (result.extract.report) beside its message, and the page draws the lost joints, their
     spans and the suggested frames from it; ticking "go on with a sparse cue" (options.allow_sparse) and re-running gives a
     done job whose report the page draws."""
-    from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
     clip_path, clip = webm_clip(tmp_path)
     srv = ServerProcess(tmp_path / "data", workers=1).start()
     try:
         d = browser
-        d.get(f"http://127.0.0.1:{srv.port}/")
-        el = lambda i: d.find_element(By.ID, i)  # noqa: E731
-        wait_for(lambda: "ready" in el("health").text, what="the health line")
+        el = open_page(d, srv)
         el("video-file").send_keys(str(clip_path))
         wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
-        overlay = el("overlay")
-        w_css, h_css = d.execute_script("const r = arguments[0].getBoundingClientRect(); return [r.width, r.height];",
-                                        overlay)
+        click_at = clip_clicker(d, el, clip)
         W, H = clip.size
-
-        def click_at(x, y):
-            dx, dy = int(round(x * w_css / W - w_css / 2)), int(round(y * h_css / H - h_css / 2))
-            ActionChains(d).move_to_element_with_offset(overlay, dx, dy).click().perform()
 
         el("joint-root").click()
         click_at(*clip.point(0, "root"))

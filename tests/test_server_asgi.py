@@ -25,6 +25,7 @@ import pytest
 import tomllib
 
 from tests.test_server import ROOT, ServerProcess
+from tests.test_server_hardening import read_all
 
 EXTRA = ("starlette", "uvicorn", "python_multipart")
 BLOCK = ("import sys\n"
@@ -50,16 +51,7 @@ def _exchange(port: int, data: bytes, half_close: bool = False, timeout: float =
         s.sendall(data)
         if half_close:
             s.shutdown(socket.SHUT_WR)
-        buf = b""
-        while True:
-            try:
-                part = s.recv(65536)
-            except (TimeoutError, ConnectionResetError):
-                break
-            if not part:
-                break
-            buf += part
-        return buf
+        return read_all(s, timeout)
     finally:
         s.close()
 

@@ -36,7 +36,8 @@ def guarded(tmp_path_factory):
     s.stop()
 
 
-def _read_all(sock: socket.socket, timeout: float = 30.0) -> bytes:
+def read_all(sock: socket.socket, timeout: float = 30.0) -> bytes:
+    """Everything the server sends until it closes (or goes quiet for ``timeout``)."""
     sock.settimeout(timeout)
     buf = b""
     while True:
@@ -111,7 +112,7 @@ def test_request_deadlines_answer_408_with_the_bytes_received(guarded):
     s = socket.create_connection(("127.0.0.1", srv.port))
     try:
         s.sendall(head + body)
-        status, obj = _answer(_read_all(s))
+        status, obj = _answer(read_all(s))
     finally:
         s.close()
     assert status == 408, obj
@@ -126,7 +127,7 @@ def test_request_deadlines_answer_408_with_the_bytes_received(guarded):
                 s.send(b"X")
             except OSError:
                 break
-        status, obj = _answer(_read_all(s))
+        status, obj = _answer(read_all(s))
     finally:
         s.close()
     assert status == 408 and "--header-timeout" in obj["error"], obj
