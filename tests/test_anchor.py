@@ -3,7 +3,7 @@ agreement gate (accepts a detector that finds the clicked character, swaps its s
 clicks say so, refuses one that finds someone else or too little), the per-frame fusion (clicks
 never change, a frame whose detection jumped away keeps the track, unreported joints keep the
 track, lost joints are recovered), and on the real human clip of ../shared the product path
-(extract_cue with frame-0 keypoints) going from the drifting track to BlazePose's accuracy, while
+(extract_cue with frame-0 keypoints and reanchor=True) going from the drifting track to BlazePose's accuracy, while
 on a dog clip BlazePose is refused and the track is returned unchanged."""
 from __future__ import annotations
 
@@ -106,16 +106,16 @@ def test_real_human_clip_reanchored_and_dog_clip_left_to_the_tracker():
         pytest.skip(f"the shared clips are not at {videos}")
     ref, ann = _reference("tfjs_pose_squats.mp4")
     kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
-    plain, i0 = extract_cue(videos / "tfjs_pose_squats.mp4", kp, max_seconds=None, reanchor=False)
-    cue, info = extract_cue(videos / "tfjs_pose_squats.mp4", kp, max_seconds=None)
+    plain, i0 = extract_cue(videos / "tfjs_pose_squats.mp4", kp, max_seconds=None)
+    cue, info = extract_cue(videos / "tfjs_pose_squats.mp4", kp, max_seconds=None, reanchor=True)
     assert "reanchor" not in i0 and info["reanchor"]["used"] and not info["reanchor"]["swapped"], info["reanchor"]
     before, after = _pck(ref, ann, plain.joints, plain.mask), _pck(ref, ann, cue.joints, cue.mask)
     assert after >= 0.9 and after > before + 0.2, (before, after)
     np.testing.assert_array_equal(cue.joints[0][plain.mask[0]], plain.joints[0][plain.mask[0]])  # the clicks
     ref, ann = _reference("dlclive_dog_clip.avi")
     kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
-    plain, _ = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, reanchor=False, allow_sparse=True)
-    cue, info = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True)
+    plain, _ = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True)
+    cue, info = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True, reanchor=True)
     assert not info["reanchor"]["used"] and info["reanchor"]["reason"], info["reanchor"]
     np.testing.assert_array_equal(cue.joints, plain.joints)
     np.testing.assert_array_equal(cue.mask, plain.mask)

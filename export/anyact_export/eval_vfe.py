@@ -21,8 +21,8 @@ Rows per clip:
 * ``track, keyframes every 1 s``: keyframes = the annotated frames on whole seconds
   (``round(k * fps)``), scored on the annotated frames between them (never on a keyframe);
   ``valid share``: the cue's mask over all frames and the joints the keyframes give;
-* ``track + BlazePose re-anchoring, frame-0 keypoints`` / ``..., keyframes every 1 s``: the product
-  path, ``extract_cue(video, keypoints)``: the same tracks, re-anchored on BlazePose where it agrees
+* ``track + BlazePose re-anchoring, frame-0 keypoints`` / ``..., keyframes every 1 s``:
+  ``extract_cue(video, keypoints, reanchor=True)``: the same tracks, re-anchored on BlazePose where it agrees
   with the clicks (:mod:`anyact_runtime.vfe.anchor`; the note says whether it was used);
 * ``human head`` / ``animal head``: the synthetic-trained heads (``models/vfe/{human,animal}.onnx``)
   on every frame (:func:`~anyact_runtime.vfe.heads.detect_clip`);
@@ -134,7 +134,7 @@ def run_product(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.nda
     """``extract_cue(video, keypoints)``: tracking + re-anchoring, as the product runs it."""
     from anyact_runtime.vfe.router import extract_cue
     t0 = time.perf_counter()
-    cue, info = extract_cue(video, _keyframes(clip_ref, frames), max_seconds=None, allow_sparse=True)
+    cue, info = extract_cue(video, _keyframes(clip_ref, frames), max_seconds=None, allow_sparse=True, reanchor=True)
     r = info.get("reanchor") or {}
     how = "re-anchored on BlazePose" if r.get("used") else f"not re-anchored ({r.get('reason', 'no report')})"
     return cue.joints, cue.mask, time.perf_counter() - t0, how

@@ -183,9 +183,9 @@ def _stretch_args(p) -> None:
     p.add_argument("--end", type=float, default=None, help="with --video: end of the stretch to use (seconds)")
     p.add_argument("--allow-sparse", action="store_true",
                    help="with --video: go on even if less than 60%% of the extracted cue is valid")
-    p.add_argument("--no-reanchor", dest="reanchor", action="store_false",
-                   help="with --video and --keypoints: keep the tracks as tracked (by default BlazePose re-anchors "
-                        "them where it agrees with the clicks)")
+    p.add_argument("--reanchor", action="store_true",
+                   help="with --video and --keypoints: let BlazePose re-anchor the tracks where it agrees with the "
+                        "clicks (a person: far more accurate, about 3x the extraction time)")
 
 
 def build_parser() -> argparse.ArgumentParser:

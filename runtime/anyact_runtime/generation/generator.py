@@ -421,7 +421,7 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
              jump_height: float | None = None, arm_spread: float | None = None, path=None,
              video=None, keypoints=None, stride: int = 1, extract: str = "auto", info: dict | None = None,
              progress=None, start: float | None = None, end: float | None = None, allow_sparse: bool = False,
-             refine: float | None = None, reanchor: bool = True, **sample_options) -> Motion:
+             refine: float | None = None, reanchor: bool = False, **sample_options) -> Motion:
     """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
     the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.cue.Cue` or a path to a cue
@@ -439,9 +439,9 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     cue, under ``"cue"``); ``progress``: a :class:`~anyact_runtime.progress.Progress`.
     ``start`` / ``end`` (seconds, with ``video``) pick a stretch of the clip. If less than 60 % of
     the extracted cue is valid, :class:`~anyact_runtime.vfe.router.SparseCueError` names the frames where
-    a keyframe would help; ``allow_sparse=True`` goes on anyway. ``reanchor`` (with keypoints):
+    a keyframe would help; ``allow_sparse=True`` goes on anyway. ``reanchor=True`` (with keypoints):
     BlazePose re-anchors the tracks where it agrees with the clicks (:mod:`~anyact_runtime.vfe.anchor`;
-    ``info["reanchor"]``); ``reanchor=False`` keeps the tracks alone. A cue (or video stretch) longer
+    ``info["reanchor"]``); off by default (it costs a BlazePose pass over the clip). A cue (or video stretch) longer
     than 10 s, up to 60 s, is generated in overlapping windows (:mod:`.windows`;
     ``info["windows"]`` holds them and the seam frames); text-only ``seconds`` stay <= 10.
 

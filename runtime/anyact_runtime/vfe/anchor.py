@@ -22,7 +22,8 @@ detector re-anchor the tracks, but only where it is finding *the clicked charact
    report keep the track. Clicked points on the keyframes are never changed.
 
 :func:`reanchor` is the numpy core (known-answer tests); :func:`reanchor_with_blazepose` runs it on a
-clip for :func:`~anyact_runtime.vfe.router.extract_cue`.
+clip for :func:`~anyact_runtime.vfe.router.extract_cue` (``reanchor=True``; off by default because
+the pass over every frame roughly triples extraction time on a person).
 """
 from __future__ import annotations
 

@@ -185,15 +185,17 @@ def route(video, info=None, model_dir=None, heads=None) -> tuple[str, dict]:
 
 def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, model_dir=None,
                 max_seconds: float | None = MAX_SECONDS, progress=None, start: float | None = None,
-                end: float | None = None, allow_sparse: bool = False, reanchor: bool = True) -> tuple[Cue, dict]:
+                end: float | None = None, allow_sparse: bool = False, reanchor: bool = False) -> tuple[Cue, dict]:
     """Video (+ optional user keypoints) -> (Cue in the video's pixels, info dict).
 
     ``path``: "auto" (keypoints -> tracking, else the router), "track" (needs keypoints),
     "human" or "animal" (force one head). ``progress``: a :class:`~anyact_runtime.progress.Progress`.
     ``start`` / ``end``: the stretch in seconds (:func:`frame_range`). ``info["report"]`` is
     :func:`cue_report`; under :data:`MIN_VALID_SHARE` valid, :class:`SparseCueError` unless
-    ``allow_sparse``. ``reanchor``: with keypoints, let BlazePose re-anchor the tracks where it
-    agrees with the clicks (:mod:`.anchor`; ``info["reanchor"]`` says whether it was used and why)."""
+    ``allow_sparse``. ``reanchor=True``: with keypoints, let BlazePose re-anchor the tracks where it
+    agrees with the clicks (:mod:`.anchor`; ``info["reanchor"]`` says whether it was used and why).
+    Off by default: on a person it runs BlazePose on every frame, which roughly triples extraction
+    time (``make bench``: 10 s clip, 2.35 -> 7.1 s)."""
     from ..progress import QUIET
     progress = progress or QUIET
     if path not in PATHS:
