@@ -80,6 +80,13 @@ def test_reanchor_replaces_drift_keeps_clicks_and_refuses_jumps():
         A.reanchor(track[:3], tmask, det, dmask, diag)
 
 
+def test_reanchor_without_keypoints_is_an_error():
+    from anyact_runtime.errors import AnyActError
+    from anyact_runtime.vfe.router import extract_cue
+    with pytest.raises(AnyActError, match="reanchor=True re-anchors the tracks of clicked keypoints: give keypoints"):
+        extract_cue(ROOT / "examples" / "demo_kangaroo.mp4", None, reanchor=True)
+
+
 def _reference(clip: str) -> tuple[dict, list]:
     ref = json.loads((ROOT / "examples" / "reference" / "reference.json").read_text())["clips"][clip]
     ann = [a for a in ref["annotated"] if a["points"]]

@@ -206,13 +206,14 @@ def test_k1_is_byte_identical_to_the_loop_before_candidates(tmp_path, cue3s, spl
         want = _bvh(features_to_motion(gen.decode(legacy), FPS), tmp_path / "legacy.bvh")
         for k_opt in ({}, {"candidates": 1}):
             info: dict = {}
-            got = _bvh(generate(text=text, cue=cue3s, seed=seed, info=info, refine=0, **kw, **k_opt), tmp_path / "new.bvh")
+            got = _bvh(generate(text=text, cue=cue3s, seed=seed, info=info, refine=0, cleanup=0, **kw, **k_opt),
+                       tmp_path / "new.bvh")
             assert got == want
             assert "candidates" not in info  # K = 1 ranks nothing
     # the text-only path (the same loop functions) is unchanged too
     legacy = _legacy_tokens(gen, vec, np.random.default_rng(2).random, SampleOptions(), n=gen.tokens_for_seconds(2.0))
     want = _bvh(features_to_motion(gen.decode(legacy), FPS), tmp_path / "legacy_text.bvh")
-    assert _bvh(generate(text=text, seconds=2.0, seed=2), tmp_path / "text.bvh") == want
+    assert _bvh(generate(text=text, seconds=2.0, seed=2, cleanup=0), tmp_path / "text.bvh") == want
 
 
 @shipped
@@ -221,9 +222,9 @@ def test_best_of_4_returns_the_lowest_jd_min(cue3s):
     from anyact_runtime.generation.generator import generate
     from anyact_runtime.geometry.metrics import jd_min
     cj, cm = normalized(cue3s)
-    one = generate(text="a person walks forward", cue=cue3s, seed=0, refine=0)  # the learned draws
+    one = generate(text="a person walks forward", cue=cue3s, seed=0, refine=0, cleanup=0)  # the learned draws
     info: dict = {}
-    best = generate(text="a person walks forward", cue=cue3s, seed=0, candidates=4, info=info, refine=0)
+    best = generate(text="a person walks forward", cue=cue3s, seed=0, candidates=4, info=info, refine=0, cleanup=0)
     c = info["candidates"]
     assert c["count"] == 4 and len(c["jd_min"]) == 4 and c["seeds"] == [0, [0, 1], [0, 2], [0, 3]]
     assert c["chosen"] == int(np.argmin(c["jd_min"]))
@@ -236,7 +237,7 @@ def test_best_of_4_returns_the_lowest_jd_min(cue3s):
     # deterministic, and a different seed gives different candidates
     again: dict = {}
     np.testing.assert_array_equal(generate(text="a person walks forward", cue=cue3s, seed=0, candidates=4,
-                                           info=again, refine=0).joints(), best.joints())
+                                           info=again, refine=0, cleanup=0).joints(), best.joints())
     assert again == info
     other: dict = {}
     generate(text="a person walks forward", cue=cue3s, seed=1, candidates=2, info=other)

@@ -163,14 +163,15 @@ def test_generate_refine_needs_a_cue_and_reports():
     cj, cm = _cue(src, view=3)
     cue = Cue(cj * 150.0 + np.array([320.0, 240.0], np.float32), cm, 20.0, (640, 480))  # in pixels
     info: dict = {}
-    plain = generate("a person moves", cue=cue, seed=1, refine=0)  # the learned result alone
-    refined = generate("a person moves", cue=cue, seed=1, refine=1.0, info=info)
+    plain = generate("a person moves", cue=cue, seed=1, refine=0, cleanup=0)  # the learned result alone
+    refined = generate("a person moves", cue=cue, seed=1, refine=1.0, info=info, cleanup=0)
     before = jd_min(plain.joints(), cj[:plain.num_frames], cm[:plain.num_frames])[0]
     assert info["refine"]["jd_min_before"] == pytest.approx(before)
     assert info["refine"]["jd_min_after"] < info["refine"]["jd_min_before"]
     assert refined.num_frames == plain.num_frames
     default: dict = {}  # a cue without refine= gets DEFAULT_REFINE (1.0); text alone gets none
-    np.testing.assert_array_equal(generate("a person moves", cue=cue, seed=1, info=default).joints(), refined.joints())
+    np.testing.assert_array_equal(generate("a person moves", cue=cue, seed=1, info=default, cleanup=0).joints(),
+                                  refined.joints())
     assert default["refine"] == info["refine"]
     text_only: dict = {}
     generate("a person moves", seconds=2.0, seed=1, info=text_only)

@@ -85,7 +85,14 @@ def cue_variants(gen: BaseGenerator, vec: np.ndarray, cue_feat: np.ndarray, opts
 
     one = f2m(gen.decode_batch(tokens[:1])[0], FPS)
     t_refine, _ = timed(refine, repeats)
+
+    def cleanup():  # the clean-up filter (on by default) of one decoded motion
+        from anyact_runtime.generation.cleanup import clean_motion
+        return clean_motion(one)
+
+    t_cleanup, _ = timed(cleanup, repeats)
     return {"refine_s": t_refine, "refine_over_k1_batched": t_refine / med(t[1, False]), "repeats": repeats,
+            "cleanup_s": t_cleanup, "cleanup_over_k1_batched": t_cleanup / med(t[1, False]),
             "same_tokens_split_vs_batched": same,
             "k1_batched_s": med(t[1, False]), "k1_split_s": med(t[1, True]),
             "k4_batched_s": med(t[4, False]), "k4_split_s": med(t[4, True]),
@@ -107,6 +114,8 @@ def print_cue_variants(v: dict, seconds: float) -> None:
           f"{v['same_tokens_split_vs_batched']}")
     print(f"    cue-fit refinement (refine=1, 3 passes) of one motion {v['refine_s'] * 1000:.1f} ms = "
           f"{v['refine_over_k1_batched']:.2f}x the K=1 loop")
+    print(f"    clean-up filter (sigma 0.75, feet held) of one motion {v['cleanup_s'] * 1000:.1f} ms = "
+          f"{v['cleanup_over_k1_batched']:.3f}x the K=1 loop")
 
 
 def main(argv=None) -> int:

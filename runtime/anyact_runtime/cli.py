@@ -126,13 +126,14 @@ def cmd_generate(args) -> dict:
                       start=args.start, end=args.end, allow_sparse=args.allow_sparse, reanchor=args.reanchor,
                       progress=_progress(args), steps=args.steps, cond_scale=args.cond_scale,
                       cue_scale=args.cue_scale, temperature=args.temperature, candidates=args.candidates, refine=args.refine,
+                      cleanup=args.cleanup,
                       jump_height=args.jump_height, arm_spread=args.arm_spread, path=path)
     motion.save_bvh(args.output)
     res = {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
            "text": text, "seed": args.seed, "cue": args.cue}
     if args.video:
         res["video"] = args.video
-        res["extraction"] = {k: v for k, v in info.items() if k not in ("cue", "candidates", "refine")}
+        res["extraction"] = {k: v for k, v in info.items() if k not in ("cue", "candidates", "refine", "cleanup")}
         if args.save_cue:
             info["cue"].save(args.save_cue)
             res["cue"] = args.save_cue
@@ -142,6 +143,8 @@ def cmd_generate(args) -> dict:
     if "refine" in info:  # the cue-fit post-process: JD-Min before it (learned) and of what was written
         res["refine"] = info["refine"]
         res["jd_min"] = info["refine"]["jd_min_after"]
+    if "cleanup" in info:  # the clean-up filter: jitter before/after
+        res["cleanup"] = info["cleanup"]
     if args.preview:
         from .render.preview import render
         cue = info.get("cue") if args.video else args.cue
@@ -218,6 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cue-fit refinement strength 0..1 (with --cue or --video; default 1): after generation, "
                         "bend the head and limbs towards the cue in its best view, planted feet kept (a geometric "
                         "post-process; --refine 0 gives the learned result alone; JD-Min before/after in the output)")
+    g.add_argument("--cleanup", type=float, default=None,
+                   help="clean-up filter sigma in frames, 0..5 (default 0.75; 0: off): after generation (and the "
+                        "refinement), low-pass the joint rotations and root, planted feet kept where they were "
+                        "(a geometric post-process; jitter before/after in the output)")
     g.add_argument("--candidates", type=int, default=1,
                    help="best-of-K (1..16, with --cue or --video): draw K candidates in the same model runs and keep "
                         "the one closest to the cue (lowest JD-Min); candidate 0 is the plain --seed draw")

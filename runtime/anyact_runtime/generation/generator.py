@@ -421,7 +421,8 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
              jump_height: float | None = None, arm_spread: float | None = None, path=None,
              video=None, keypoints=None, stride: int = 1, extract: str = "auto", info: dict | None = None,
              progress=None, start: float | None = None, end: float | None = None, allow_sparse: bool = False,
-             refine: float | None = None, reanchor: bool = False, **sample_options) -> Motion:
+             refine: float | None = None, reanchor: bool = False, cleanup: float | None = None,
+             **sample_options) -> Motion:
     """Text (and a cue) -> Motion (20 fps, canonical skeleton). ``text=None`` generates without
     text (an empty string is an error, so "no text" is never an accident); ``seconds=None`` lets
     the length estimator choose; ``cue``: a :class:`~anyact_runtime.cue.cue.Cue` or a path to a cue
@@ -451,6 +452,12 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     kept; ``info["refine"]`` holds JD-Min before (the learned result) and after. ``refine=0`` gives
     the learned result alone. On by default because ``make eval`` / ``make eval-ood`` measured it
     closer to the cue with no worse jitter, foot skating or floating (README, issue 10 §5).
+
+    ``cleanup`` (a Gaussian sigma in frames, 0..5; default ``None`` = :data:`DEFAULT_CLEANUP`; 0: off):
+    the clean-up filter (:func:`~anyact_runtime.generation.cleanup.clean_motion`), a geometric
+    post-process on every generated motion, after the refinement: joint rotations and root are
+    low-passed, planted feet keep their unfiltered placement; ``info["cleanup"]`` holds the jitter
+    before and after.
 
     Edits (see :mod:`anyact_runtime.motion.edits`), applied to the generated motion in this order:
     ``path`` (planar waypoints in metres, a post-hoc root override), ``jump_height`` (factor),
@@ -483,6 +490,8 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
         refine = check_strength(refine, "refine")
         if cue is None:
             raise AnyActError(f"refine={refine:g} bends the motion towards a cue: give a video or a cue file")
+    from .cleanup import DEFAULT_CLEANUP, check_sigma, clean_motion
+    cleanup = DEFAULT_CLEANUP if cleanup is None else check_sigma(cleanup)
     motion = default_generator().generate(text, seconds, seed, opts, cue=cue, info=info)
     if refine:
         from ..cue.cue import normalized
@@ -491,6 +500,10 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
         motion, report = refine_to_cue(motion, cj[:motion.num_frames], cm[:motion.num_frames], refine)
         if info is not None:
             info["refine"] = report
+    if cleanup:
+        motion, report = clean_motion(motion, cleanup)
+        if info is not None:
+            info["cleanup"] = report
     if path is not None:
         motion = edits.follow_path(motion, path)
     if jump_height is not None:

@@ -34,6 +34,9 @@ OPTION_DOC = {
     "preview": "true/\"mp4\" or \"gif\": also render a preview (default false)",
     "refine": "number in [0, 1] (cue or video jobs): cue-fit refinement strength (default 1; 0: the learned result alone)",
     "candidates": "integer in [1, 16] (cue or video jobs): best-of-K against the cue (default 1)",
+    "cleanup": "number in [0, 5]: clean-up filter sigma in frames (default 0.75; 0: off)",
+    "reanchor": "true/false (video jobs with keypoints): re-anchor the tracks on BlazePose where it agrees with "
+                "the clicks (default false)",
     "allow_sparse": "true/false (video jobs): go on when less than 60% of the extracted cue is valid (default false)",
 }
 
@@ -160,7 +163,9 @@ def check_options(obj: Any, max_seconds: float | None, min_seconds: float | None
             out[k] = _num(v, where, 0.0, 1.0)
         elif k == "candidates":
             out[k] = _int(v, where, 1, 16)
-        elif k == "allow_sparse":
+        elif k == "cleanup":
+            out[k] = _num(v, where, 0.0, 5.0)
+        elif k in ("allow_sparse", "reanchor"):
             if not isinstance(v, bool):
                 raise HttpError(400, f"{where} must be true or false, got {_desc(v)}", where)
             if v:

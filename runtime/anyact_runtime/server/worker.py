@@ -226,7 +226,8 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
             t0 = enter("extracting", 0.05)
             cue, info = extract_cue(video, keypoints, stride=int(opts.get("stride", 1)),
                                     max_seconds=cfg.max_seconds, progress=_JobProgress(hb, 0.05, 0.6),
-                                    allow_sparse=bool(opts.get("allow_sparse", False)))
+                                    allow_sparse=bool(opts.get("allow_sparse", False)),
+                                    reanchor=bool(opts.get("reanchor", False)))
             hb.update()
             cue.save(work / "cue.npz")
             files["cue.npz"] = work / "cue.npz"
@@ -239,11 +240,11 @@ def run_job(store: JobStore, job: dict, worker: str, cfg: WorkerConfig) -> str:
             time.sleep(min(0.05, max(0.0, end - time.monotonic())))
             hb.update()
         kwargs = {k: opts[k] for k in ("seconds", "jump_height", "arm_spread", "path", "cond_scale",
-                                        "cue_scale", "steps", "temperature", "refine", "candidates")
+                                        "cue_scale", "steps", "temperature", "refine", "candidates", "cleanup")
                   if opts.get(k) is not None}
         gen_info: dict = {}
         motion = generate(text=spec.get("text"), seed=int(opts.get("seed", 0)), cue=cue, info=gen_info, **kwargs)
-        for key in ("refine", "candidates"):  # JD-Min against the cue before/after, the ranking
+        for key in ("refine", "candidates", "cleanup"):  # JD-Min against the cue before/after, the ranking, jitter
             if key in gen_info:
                 result[key] = gen_info[key]
         timings["generating_s"] = round(time.perf_counter() - t0, 3)

@@ -204,6 +204,9 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
     info = probe(video, max_seconds=max_seconds)
     first, stop = frame_range(info, start, end)
     stride = check_stride(stride, stop - first)
+    if reanchor and keypoints is None:
+        raise AnyActError("reanchor=True re-anchors the tracks of clicked keypoints: give keypoints "
+                          f"(without them a learned head runs and there is nothing to re-anchor); {KEYPOINT_HELP}")
     if keypoints is not None and path in ("human", "animal"):
         raise AnyActError(f"keypoints were given but path={path!r} forces a learned head: use path='auto' or 'track'")
     if keypoints is not None or path == "track":

@@ -27,6 +27,7 @@ import torch
 
 from anyact_runtime.cue.cue import normalize_local_3d, normalized
 from anyact_runtime.cue.layout import NUM_CUE_JOINTS, TOKEN_STRIDE, condition_rows
+from anyact_runtime.generation.cleanup import clean_motion
 from anyact_runtime.generation.refine import refine_to_cue
 from anyact_runtime.geometry.metrics import compute_metrics, dominant_frequency
 from anyact_runtime.geometry.projection import AugmentParams, project_cue
@@ -66,6 +67,22 @@ def load_frozen_base(models: Path):
     return base, residual, tok, mean, std
 
 
+def _method(key: str) -> str:
+    """The method of a row key: '(b0+refine+cleanup)' -> 'b0'."""
+    return key.split("+")[0]
+
+
+def _label(key: str, args) -> str:
+    if key == "gt":
+        return "the test take itself (ground truth, reference)"
+    base, *post = key.split("+")
+    label = "text-only base, true caption (reference)" if base == "a_caption" else METHODS[base][0]
+    for p in post:
+        label += (f" + cue-fit refinement {args.refine:g} (post-process)" if p == "refine"
+                  else f" + clean-up filter {args.cleanup:g} (post-process)")
+    return label
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("data/processed"))
@@ -83,6 +100,9 @@ def main(argv=None) -> int:
     ap.add_argument("--refine", type=float, default=0.0,
                     help="also report each cue method with the cue-fit refinement (anyact_runtime.generation.refine) at this "
                          "strength, as its own row '(k)+refine' (0: off)")
+    ap.add_argument("--cleanup", type=float, default=0.0,
+                    help="also report every method (text-only included) after the clean-up filter "
+                         "(anyact_runtime.generation.cleanup) of this sigma in frames, as rows '(k)+cleanup' (0: off)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     base, residual, tok, fmean, fstd = load_frozen_base(args.models)
@@ -115,7 +135,9 @@ def main(argv=None) -> int:
     order = [pool[j] for j in rng.permutation(len(pool))[: args.takes]]
     keys = ["a"] + (["a_caption"] if args.prompt == "neutral" else []) + [k for k in METHODS if k in adapters]
     refined = [k for k in keys if k not in ("a", "a_caption")] if args.refine > 0 else []
-    rows = {k: [] for k in keys + [f"{k}+refine" for k in refined]}  # (a), the reference, always
+    learned = keys + [f"{k}+refine" for k in refined]
+    cleaned = [f"{k}+cleanup" for k in learned] if args.cleanup > 0 else []
+    rows = {k: [] for k in ["gt"] + learned + cleaned}  # (a) and the take itself (gt), the references, always
     rhythm = {k: [] for k in rows}
     texts = sorted({c for i in order for c in fs.info[fs.names[i]]["captions"][:1]} | {NEUTRAL})
     vec = dict(zip(texts, embed_texts(texts)))
@@ -134,6 +156,7 @@ def main(argv=None) -> int:
         caption = info["captions"][0]
         periodic = any(info["content"].startswith(p) for p in PERIODIC)
         cue_f = dominant_frequency(cj.reshape(frames, -1), FPS) if periodic and frames >= 2 * FPS / 0.3 else None
+        rows["gt"].append(compute_metrics(gj, FPS, cj, cm))
         for key in keys:
             draws = np.random.default_rng([args.seed, count, 7])
             text = vec[caption if (args.prompt == "caption" or key == "a_caption") else NEUTRAL]
@@ -147,6 +170,8 @@ def main(argv=None) -> int:
             variants = [(key, motion)]
             if key in refined:
                 variants.append((f"{key}+refine", refine_to_cue(motion, cj, cm, args.refine)[0]))
+            if args.cleanup > 0:
+                variants += [(f"{row}+cleanup", clean_motion(m, args.cleanup)[0]) for row, m in list(variants)]
             for row, m in variants:
                 joints = m.joints()
                 met = compute_metrics(joints, FPS, cj, cm)
@@ -170,7 +195,8 @@ def main(argv=None) -> int:
              f"Command: `python -m anyact_training.eval.condition --takes {args.takes} --seed {args.seed}"
              f"{' --methods ' + args.methods if args.methods else ''}"
              f"{f' --cue-scale {args.cue_scale:g}' if args.cue_scale != 2 else ''}"
-             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}{f' --refine {args.refine:g}' if args.refine else ''}` "
+             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}{f' --refine {args.refine:g}' if args.refine else ''}"
+             f"{f' --cleanup {args.cleanup:g}' if args.cleanup else ''}` "
              f"({len(order)} {args.source} test takes, seeded camera, augmentation off, same seed per method; "
              f"prompt: {prompt_note}; "
              f"the frozen base recovered from models/base).\n",
@@ -179,17 +205,20 @@ def main(argv=None) -> int:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, s in summary.items():
         r = lambda m, s=s: s[m] / a[m] if a[m] > 0 else float("nan")  # noqa: E731
-        label = ("text-only base, true caption (reference)" if key == "a_caption" else
-                 f"{METHODS[key[:-7]][0]} + cue-fit refinement {args.refine:g} (post-process)" if key.endswith("+refine")
-                 else METHODS[key][0])
-        lines.append(f"| ({key}) {label} | {trained[key.removesuffix('+refine')]} | {s['jd_min']:.4f} | {r('jd_min'):.3f} | "
+        lines.append(f"| ({key}) {_label(key, args)} | {trained.get(_method(key), '-')} | "
+                     f"{s['jd_min']:.4f} | {r('jd_min'):.3f} | "
                      f"{s['jitter']:.2f} | {r('jitter'):.3f} | "
                      f"{s['fsr']:.4f} | {r('fsr'):.3f} | {s['ffl']:.4f} | {r('ffl'):.3f} | {s['fsd']:.4f} | {r('fsd'):.3f} | "
-                     f"{s['rhythm_share']:.2f} ({s['rhythm_cases']}) |")
+                     + (f"{s['rhythm_share']:.2f} ({s['rhythm_cases']}) |" if s['rhythm_cases'] else "- |"))
+    if args.cleanup > 0:
+        lines.append("\nWith the clean-up filter on every row (R-Jitter against (a+cleanup), the text-only base cleaned "
+                     "the same way): " + ", ".join(f"({k}) {summary[k]['jitter'] / summary['a+cleanup']['jitter']:.3f}"
+                                         for k in cleaned if k != "a+cleanup"))
     if args.prompt == "neutral":
         ref = summary["a_caption"]["jd_min"]
         lines.append("\nCue + neutral prompt against text-only with the true caption (target <= 0.8): " + ", ".join(
-            f"({k}) {summary[k]['jd_min'] / ref:.3f}" for k in summary if k not in ("a", "a_caption")))
+            f"({k}) {summary[k]['jd_min'] / ref:.3f}" for k in summary if k not in ("gt", "a", "a_caption")
+            and not k.startswith(("a+", "a_caption+"))))
     for m in missing:
         lines.append(f"\nMissing: {m}")
     args.out.parent.mkdir(parents=True, exist_ok=True)

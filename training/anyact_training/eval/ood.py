@@ -87,6 +87,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--refine", type=float, default=0.0,
                     help="cue-fit refinement strength in (0, 1] applied after generation (a post-process: give "
                          "the run its own --label); 0: off")
+    ap.add_argument("--cleanup", type=float, default=0.0,
+                    help="clean-up filter sigma in frames applied to the cue-guided and the text-only motions alike "
+                         "(a post-process: give the run its own --label); 0: off")
     ap.add_argument("--parts", default=None,
                     help=f"comma-separated subset of {','.join(PARTS)} (default: all; loco runs only with --graph-loco)")
     fam_names = [v[0] for v in HDM05_PROMPTS.values()] + list(AUTHORED)
@@ -156,6 +159,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                      "available); drop --candidates")
     if not (np.isfinite(args.refine) and 0.0 <= args.refine <= 1.0):
         ap.error(f"--refine must be a strength in [0, 1], got {args.refine}")
+    if not (np.isfinite(args.cleanup) and 0.0 <= args.cleanup <= 5.0):
+        ap.error(f"--cleanup must be a sigma in [0, 5] frames, got {args.cleanup}")
     if args.cue_scale is not None and not (np.isfinite(args.cue_scale) and args.cue_scale >= 0):
         ap.error(f"--cue-scale must be a finite number >= 0, got {args.cue_scale}")
     if args.threads is not None:
@@ -205,7 +210,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
             return 2
 
     t0, c0 = time.perf_counter(), time.process_time()
-    gen = Generator(options, refine=args.refine)
+    gen = Generator(options, refine=args.refine, cleanup=args.cleanup)
     families, cases, not_run, notes = [], [], {}, []
     with gen.graph(args.graph):
         if takes is not None:
@@ -247,7 +252,7 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
         "command": "python -m anyact_training.eval.ood " + " ".join(shlex.quote(a) for a in args.argv),
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "graph": str(args.graph) if args.graph else "models/condition (shipped)",
-        "options": options, "refine": args.refine, "threads": args.threads or sessions.INTRA_OP_THREADS,
+        "options": options, "refine": args.refine, "cleanup": args.cleanup, "threads": args.threads or sessions.INTRA_OP_THREADS,
         "seeds": args.seed_list, "wall_s": wall, "cpu_s": cpu, "timing": timing, "notes": notes, "not_run": not_run,
         "families": families, "summary": summarize(families), "loco": loco, "cases": cases,
     }

@@ -97,7 +97,9 @@ def render_markdown(store: dict) -> str:
 
     row("leave-content-out: JD-Min ratio, neutral prompt", "report", [loco_cell(lab) for lab in labels])
     row("cue graph", "", [f"`{runs[lab]['graph']}`" for lab in labels])
-    row("options", "", [", ".join(f"{k}={v}" for k, v in runs[lab]["options"].items()) or "defaults" for lab in labels])
+    row("options", "", [", ".join([f"{k}={v}" for k, v in runs[lab]["options"].items()]
+                                  + [f"{k}={runs[lab][k]:g}" for k in ("refine", "cleanup") if runs[lab].get(k)])
+                        or "defaults" for lab in labels])
     def time_cell(run):
         cpu = run.get("cpu_s")
         cpu_s = f", CPU {cpu / 60:.1f} min" if cpu is not None and np.isfinite(cpu) else ""

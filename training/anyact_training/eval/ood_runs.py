@@ -68,9 +68,10 @@ class Generator:
     best-of-K included when ``candidates`` is among the options), one instance per cue graph
     (sessions are shared process-wide); text-only motions cached by (prompt, frames, seed)."""
 
-    def __init__(self, options: dict, refine: float = 0.0):
+    def __init__(self, options: dict, refine: float = 0.0, cleanup: float = 0.0):
         self.options = options
         self.refine = refine  # cue-fit refinement strength (anyact_runtime.generation.refine; 0: off)
+        self.cleanup = cleanup  # clean-up filter sigma, on cue and text motions alike (generation.cleanup; 0: off)
         self._gens: dict = {}
         self._text_cache: dict = {}
         self.timing = {"cue_calls": 0, "cue_s": 0.0, "cue_frames": 0, "text_calls": 0, "text_s": 0.0}
@@ -104,11 +105,17 @@ class Generator:
         key = (prompt, frames, seed)
         if key not in self._text_cache:
             t0 = time.perf_counter()
-            m = self._generator(None).generate(prompt, frames / FPS, seed, SampleOptions())
+            m = self._clean(self._generator(None).generate(prompt, frames / FPS, seed, SampleOptions()))
             self.timing["text_s"] += time.perf_counter() - t0
             self.timing["text_calls"] += 1
             self._text_cache[key] = m.joints()
         return self._text_cache[key]
+
+    def _clean(self, m):
+        if not self.cleanup:
+            return m
+        from anyact_runtime.generation.cleanup import clean_motion
+        return clean_motion(m, self.cleanup)[0]
 
     def cue(self, prompt: str, cue: Cue, seed: int) -> np.ndarray:
         from anyact_runtime.generation.generator import SampleOptions
@@ -118,6 +125,7 @@ class Generator:
             from anyact_runtime.generation.refine import refine_to_cue
             cj, cm = normalized(cue)
             m = refine_to_cue(m, cj[:m.num_frames], cm[:m.num_frames], self.refine)[0]
+        m = self._clean(m)
         self.timing["cue_s"] += time.perf_counter() - t0
         self.timing["cue_calls"] += 1
         self.timing["cue_frames"] += m.num_frames

@@ -459,6 +459,7 @@ function options() {
   };
   if ($("preview").checked) o.preview = $("preview-format").value;
   if ($("allow-sparse").checked && state.file) o.allow_sparse = true;
+  if ($("reanchor").checked && state.file && keypointObject()) o.reanchor = true;
   const jh = numberOrNull("jump-height"), as = numberOrNull("arm-spread"), s = numberOrNull("seconds");
   if (jh !== null) o.jump_height = jh;
   if (as !== null) o.arm_spread = as;
