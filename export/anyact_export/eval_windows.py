@@ -19,7 +19,7 @@ import numpy as np
 from anyact_runtime.cue.cue import Cue
 from anyact_runtime.generation.generator import generate
 from anyact_runtime.generation.windows import OVERLAP_TOKENS, seam_jerk
-from anyact_runtime.geometry.projection import look_at_camera, project
+from anyact_runtime.geometry.camera import look_at_camera, project
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 from anyact_runtime.testing.synthetic import procedural_figure
 from anyact_runtime.vfe.router import extract_cue

@@ -1,16 +1,15 @@
-"""3D -> 2D: pinhole cameras, seeded random (slowly drifting, subject-following) cameras, the
-2D cue augmentation, and the fixed orthographic views of the JD-Min metric.
+"""3D -> 2D through the one pinhole camera model (:mod:`~anyact_runtime.geometry.camera`): seeded
+random (slowly drifting, subject-following) cameras, the 2D cue augmentation and the augmented cue
+projection.
 
 Training turns 3D motions into cues with :func:`project_cue`, which returns the very
 :class:`~anyact_runtime.cue.cue.Cue` a video would give, so training and runtime share one path.
 
 Conventions
 -----------
-* World: metres, y up; a character at rest faces +z with its left side towards +x.
-* Camera (``R``, ``t`` map world -> camera: ``X_cam = R @ X_world + t``): the camera looks along
-  its +z axis; camera x is image right, camera y is image **down** (world up maps to image down).
-* Image: pixels, x right, y down, origin at the top-left corner, principal point at the image
-  centre ``(width / 2, height / 2)``; ``u = cx + focal * x / z``, ``v = cy + focal * y / z``.
+* World, camera and image: those of the one camera model, :mod:`~anyact_runtime.geometry.camera`
+  (metres, y up; OpenCV camera axes, x right, y down, looking along +z; pixels, principal point
+  at the image centre), whose names this module re-exports.
 * Angles: radians in function arguments, degrees in the ``*Params`` dataclasses.
   ``yaw`` is the direction *from the subject to the camera* around the vertical axis: yaw 0
   puts the camera on the +z side, in front of a character at rest, so the camera sees its
@@ -23,13 +22,13 @@ Conventions
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..cue.cue import CUE_FPS, Cue
 from ..motion.skeleton import CUE_JOINT_INDICES, CUE_PARTS, JOINT_INDEX, NUM_JOINTS
+from .camera import DEFAULT_SIZE, MIN_DEPTH, Camera, in_image, look_at_camera, project
 from .smoothing import gaussian_smooth
 
 __all__ = [
@@ -37,9 +36,6 @@ __all__ = [
     "CameraParams", "random_camera", "AugmentParams", "augment_cue_2d", "project_cue",
     "LIMB_BASE_JOINTS", "ROOT_JOINT",
 ]
-
-MIN_DEPTH = 1e-6          # metres; a point with depth <= MIN_DEPTH is behind the camera
-DEFAULT_SIZE = (640, 480)  # (width, height) in pixels
 
 ROOT_JOINT = JOINT_INDEX["Hips"]
 # The joints each limb of the cue is scaled about (see AugmentParams), in this order:
@@ -51,137 +47,6 @@ _LEG_JOINTS = np.array([[6, 7], [8, 9]])  # cue indices (knee, ankle) of the lef
 _PART_OF_JOINT = np.empty(10, dtype=np.int64)
 for _p, _joints in enumerate(CUE_PARTS.values()):
     _PART_OF_JOINT[list(_joints)] = _p
-_WORLD_UP = np.array([0.0, 1.0, 0.0])
-
-
-# ----------------------------------------------------------------------------------------------
-# Pinhole camera
-# ----------------------------------------------------------------------------------------------
-
-@dataclass(eq=False)
-class Camera:
-    """A pinhole camera with per-frame extrinsics.
-
-    ``R``: ``(F, 3, 3)`` world -> camera rotations; ``t``: ``(F, 3)`` translations (metres), so
-    ``X_cam = R @ X_world + t``; ``focal``: focal length in pixels (square pixels); ``size``:
-    ``(width, height)`` in pixels, principal point at the image centre. ``meta`` holds the
-    sampled scalar parameters of :func:`random_camera` (for logging/debugging).
-    A camera with F == 1 broadcasts over the frames of any point array.
-    """
-
-    R: np.ndarray
-    t: np.ndarray
-    focal: float
-    size: tuple[int, int] = DEFAULT_SIZE
-    meta: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        R = np.asarray(self.R, dtype=np.float64)
-        t = np.asarray(self.t, dtype=np.float64)
-        if R.ndim == 2:
-            R = R[None]
-        if t.ndim == 1:
-            t = t[None]
-        if R.ndim != 3 or R.shape[1:] != (3, 3):
-            raise ValueError(f"Camera.R must have shape (F, 3, 3), got {R.shape}")
-        if t.shape != (R.shape[0], 3):
-            raise ValueError(f"Camera.t must have shape ({R.shape[0]}, 3), got {t.shape}")
-        focal = float(self.focal)
-        if not np.isfinite(focal) or focal <= 0:
-            raise ValueError(f"Camera.focal must be a finite number of pixels > 0, got {self.focal}")
-        w, h = (int(v) for v in self.size)
-        if w <= 0 or h <= 0:
-            raise ValueError(f"Camera.size must be 2 positive ints, got {self.size}")
-        self.R, self.t, self.focal, self.size = R, t, focal, (w, h)
-
-    @property
-    def num_frames(self) -> int:
-        return int(self.R.shape[0])
-
-    @property
-    def principal_point(self) -> np.ndarray:
-        """``(cx, cy)`` = the image centre, pixels."""
-        return np.array([self.size[0] / 2.0, self.size[1] / 2.0])
-
-    @property
-    def intrinsics(self) -> np.ndarray:
-        """The 3x3 intrinsic matrix K."""
-        cx, cy = self.principal_point
-        return np.array([[self.focal, 0.0, cx], [0.0, self.focal, cy], [0.0, 0.0, 1.0]])
-
-    @property
-    def centers(self) -> np.ndarray:
-        """Camera centres (eye positions) in world coordinates, ``(F, 3)`` metres: ``-R^T t``."""
-        return -np.einsum("fji,fj->fi", self.R, self.t)
-
-
-def project(points: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Pinhole projection of world points.
-
-    ``points``: ``(F, J, 3)`` metres. Returns ``uv`` ``(F, J, 2)`` pixels (x right, y down) and
-    ``depth`` ``(F, J)`` metres along the camera's viewing axis. Points behind the camera
-    (``depth <= MIN_DEPTH``) are flagged by ``uv = NaN``; callers mask them (``in_image`` does).
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 3 or pts.shape[-1] != 3:
-        raise ValueError(f"points must have shape (F, J, 3), got {pts.shape}")
-    if camera.num_frames not in (1, pts.shape[0]) and pts.shape[0] != 1:
-        raise ValueError(f"camera has {camera.num_frames} frames, points have {pts.shape[0]}")
-    cam = pts @ np.swapaxes(camera.R, -1, -2) + camera.t[:, None, :]
-    depth = cam[..., 2]
-    front = depth > MIN_DEPTH
-    safe = np.where(front, depth, 1.0)
-    uv = camera.focal * cam[..., :2] / safe[..., None] + camera.principal_point
-    uv[~front] = np.nan
-    return uv, depth
-
-
-def in_image(uv: np.ndarray, size: Sequence[int]) -> np.ndarray:
-    """``(...,)`` bool: finite and inside ``[0, width] x [0, height]``."""
-    uv = np.asarray(uv)
-    w, h = size
-    with np.errstate(invalid="ignore"):
-        return (np.isfinite(uv).all(-1) & (uv[..., 0] >= 0) & (uv[..., 0] <= w)
-                & (uv[..., 1] >= 0) & (uv[..., 1] <= h))
-
-
-def _look_at_rotation(forward: np.ndarray, roll: np.ndarray | float = 0.0) -> np.ndarray:
-    """World -> camera rotations ``(F, 3, 3)`` for viewing directions ``forward`` ``(F, 3)``.
-
-    Rows are the camera axes in world coordinates: image right = ``forward x up``, image down =
-    ``forward x right``, viewing axis = ``forward`` (up = world +y; when looking straight up or
-    down, image right falls back to ``forward x (0, 0, -1)``). Then the camera is rolled by
-    ``roll`` radians about its viewing axis: ``R = Rz(roll) @ R0`` with
-    ``Rz = [[c, -s, 0], [s, c, 0], [0, 0, 1]]``, i.e. positive roll turns the image content
-    clockwise on screen (the camera counter-clockwise).
-    """
-    f = np.atleast_2d(np.asarray(forward, dtype=np.float64))
-    f = f / np.linalg.norm(f, axis=-1, keepdims=True)
-    right = np.cross(f, _WORLD_UP)
-    n = np.linalg.norm(right, axis=-1, keepdims=True)
-    alt = np.cross(f, np.array([0.0, 0.0, -1.0]))
-    right = np.where(n > 1e-9, right, alt)
-    right /= np.linalg.norm(right, axis=-1, keepdims=True)
-    down = np.cross(f, right)
-    r0 = np.stack([right, down, f], axis=-2)
-    roll = np.broadcast_to(np.asarray(roll, dtype=np.float64), f.shape[:1])
-    c, s = np.cos(roll), np.sin(roll)
-    rz = np.zeros((f.shape[0], 3, 3))
-    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
-    return rz @ r0
-
-
-def look_at_camera(eye: np.ndarray, target: np.ndarray, roll: np.ndarray | float, focal: float,
-                   size: Sequence[int] = DEFAULT_SIZE) -> Camera:
-    """A camera at ``eye`` ``(F, 3)`` (or ``(3,)``) looking at ``target`` ``(F, 3)`` (or ``(3,)``),
-    world up = +y, rolled by ``roll`` radians (scalar or ``(F,)``; see :func:`_look_at_rotation`),
-    ``focal`` in pixels, ``size`` = (width, height)."""
-    eye = np.atleast_2d(np.asarray(eye, dtype=np.float64))
-    target = np.atleast_2d(np.asarray(target, dtype=np.float64))
-    eye, target = np.broadcast_arrays(eye, target)
-    R = _look_at_rotation(target - eye, roll)
-    t = -np.einsum("fij,fj->fi", R, eye)
-    return Camera(R=R, t=t, focal=focal, size=tuple(size))
 
 
 def _eye_direction(yaw: np.ndarray | float, pitch: np.ndarray | float) -> np.ndarray:

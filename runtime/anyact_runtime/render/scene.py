@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 
+from ..geometry.camera import Camera, look_at_rotation, project
 from ..geometry.smoothing import gaussian_smooth
 from ..motion import skeleton as sk
 
@@ -103,9 +104,10 @@ def sample_points(points: np.ndarray, motion_fps: float, times: np.ndarray) -> n
 class FollowCamera:
     """A perspective camera with a fixed orientation whose position follows the smoothed root.
 
-    ``positions``: (N, 3) camera centres; ``right``, ``up``, ``forward``: its axes (world);
-    ``focal``: pixels; ``size``: (W, H). Pixel coordinates are continuous (the image spans
-    [0, W] x [0, H]), y down, the same mapping as OpenGL's viewport.
+    ``camera``: the :class:`~anyact_runtime.geometry.camera.Camera` (one frame per output frame, the
+    one look-at's orientation); ``positions``: (N, 3) camera centres; ``right``, ``up``, ``forward``:
+    its axes (world); ``focal``: pixels; ``size``: (W, H). Pixel coordinates are continuous (the
+    image spans [0, W] x [0, H]), y down, the same mapping as OpenGL's viewport.
     """
 
     def __init__(self, points: np.ndarray, fps: float, size: tuple[int, int]):
@@ -131,11 +133,12 @@ class FollowCamera:
         side = np.array([mean[2], 0.0, -mean[0]])  # the character's left (up x forward)
         horiz = math.cos(AZIMUTH) * mean + math.sin(AZIMUTH) * side
         self.back = unit(math.cos(ELEVATION) * horiz + np.array([0.0, math.sin(ELEVATION), 0.0]))
-        self.forward = -self.back
-        self.right = unit(np.cross(self.forward, [0.0, 1.0, 0.0]))
-        self.up = np.cross(self.right, self.forward)
+        rot = look_at_rotation(-self.back)[0]  # rows: image right, image down, viewing axis
+        self.right, self.up, self.forward = rot[0], -rot[1], rot[2]
         self.distance = self._fit_distance(points)
         self.positions = self.targets + self.distance * self.back
+        self.camera = Camera(np.broadcast_to(rot, (len(self.positions), 3, 3)), -self.positions @ rot.T,
+                             self.focal, self.size)
 
     def _fit_distance(self, points: np.ndarray) -> float:
         """Smallest distance (>= a standing adult's framing) keeping every point in the central 90 %."""
@@ -154,20 +157,15 @@ class FollowCamera:
         return float(d)
 
     def project(self, k: int, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(P, 2) pixel positions and (P,) depths of world points in output frame ``k``."""
-        rel = pts - self.positions[k]
-        depth = rel @ self.forward
-        dz = np.maximum(depth, 1e-6)
-        w, h = self.size
-        u = w / 2 + self.focal * (rel @ self.right) / dz
-        v = h / 2 - self.focal * (rel @ self.up) / dz
-        return np.stack([u, v], axis=-1), depth
+        """(P, 2) pixel positions and (P,) depths of world points in output frame ``k`` (points
+        behind the camera stay finite: the callers test the depth)."""
+        uv, depth = project(np.asarray(pts, dtype=np.float64).reshape(1, -1, 3), self.camera.frame(k),
+                            clamp_depth=True)
+        return uv[0], depth[0]
 
     def pose(self, k: int) -> np.ndarray:
         """Camera-to-world 4x4 (OpenGL convention: looks along -z, y up)."""
-        m = np.eye(4)
-        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = self.right, self.up, self.back, self.positions[k]
-        return m
+        return self.camera.gl_pose(k)
 
 
 def frame_about(d: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 Any ``(F, 22, 3)`` array of world joint positions on the canonical skeleton (metres, y up; from
 a mocap :class:`~anyact_runtime.motion.motion.Motion` via :func:`render_motion`, or procedural, e.g.
-:func:`procedural_figure`) is filmed through a pinhole :class:`~anyact_runtime.geometry.projection.Camera`
+:func:`procedural_figure`) is filmed through a pinhole :class:`~anyact_runtime.geometry.camera.Camera`
 and drawn as a simple articulated figure:
 
 * every bone is a filled, anti-aliased **capsule** (thick limbs: thighs 8 cm radius, upper arms
@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 
 from ..cue.cue import Cue
-from ..geometry.projection import Camera, in_image, look_at_camera, project
+from ..geometry.camera import Camera, in_image, look_at_camera, project
 from ..motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES, JOINT_INDEX, NUM_JOINTS
 from ..render.writers import open_writer
 

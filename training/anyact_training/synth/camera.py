@@ -1,4 +1,10 @@
-"""Synthetic keypoint images: the pinhole camera and its random placement around a figure."""
+"""Synthetic keypoint images: the pinhole camera and its random placement around a figure.
+
+The camera is the runtime's one camera model (:class:`anyact_runtime.geometry.camera.Camera`, OpenCV
+axes) with the clipping planes and the names pyrender takes (an OpenGL camera-to-world ``pose``,
+``fx``, ``fy``, ``cx``, ``cy``); :func:`look_at_camera` is the runtime's look-at with a field of view
+in degrees.
+"""
 from __future__ import annotations
 
 import math
@@ -6,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anyact_runtime.motion.rotations import axis_angle_matrix, cross3, unit_vector
+from anyact_runtime.geometry import camera as geometry_camera
 
 __all__ = ["Camera", "look_at_camera"]
 
@@ -14,58 +20,73 @@ __all__ = ["Camera", "look_at_camera"]
 # camera
 # ----------------------------------------------------------------------------------------------
 
-@dataclass
-class Camera:
-    """Pinhole camera. ``pose``: camera-to-world (4, 4) in OpenGL axes (x right, y up, looking
-    along -z); intrinsics in pixels of a ``width`` x ``height`` image, continuous coordinates
-    (pixel (i, j) covers [j, j+1] x [i, i+1])."""
+@dataclass(eq=False)
+class Camera(geometry_camera.Camera):
+    """The runtime pinhole camera (one frame) plus pyrender's ``znear`` / ``zfar``. ``pose``:
+    camera-to-world (4, 4) in OpenGL axes (x right, y up, looking along -z); intrinsics in pixels
+    of a ``width`` x ``height`` image, continuous coordinates (pixel (i, j) covers [j, j+1] x
+    [i, i+1]); ``cx`` / ``cy`` can be set (the principal point)."""
 
-    pose: np.ndarray
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
     znear: float = 0.05
     zfar: float = 200.0
 
-    def project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) world points -> (N, 2) pixels (x right, y down) and (N,) depth along the view
-        axis (positive in front; pixels are NaN where depth <= 0)."""
-        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
-        r, c = self.pose[:3, :3], self.pose[:3, 3]
-        pc = (pts - c) @ r
-        z = -pc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = self.cx + self.fx * pc[:, 0] / z
-            v = self.cy - self.fy * pc[:, 1] / z
-        uv = np.stack([u, v], axis=1)
-        uv[z <= 1e-6] = np.nan
-        return uv, z
+    @property
+    def pose(self) -> np.ndarray:
+        return self.gl_pose(0)
+
+    @property
+    def fx(self) -> float:
+        return self.focal
+
+    @property
+    def fy(self) -> float:
+        return self.focal
+
+    @property
+    def cx(self) -> float:
+        return float(self.principal_point[0])
+
+    @cx.setter
+    def cx(self, value: float) -> None:
+        self.principal = (float(value), self.cy)
+
+    @property
+    def cy(self) -> float:
+        return float(self.principal_point[1])
+
+    @cy.setter
+    def cy(self, value: float) -> None:
+        self.principal = (self.cx, float(value))
+
+    @property
+    def width(self) -> int:
+        return self.size[0]
+
+    @property
+    def height(self) -> int:
+        return self.size[1]
 
     @property
     def position(self) -> np.ndarray:
-        return self.pose[:3, 3].copy()
+        return self.centers[0]
+
+    def project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) world points -> (N, 2) pixels (x right, y down) and (N,) depth along the view
+        axis (positive in front; pixels are NaN where depth <= MIN_DEPTH): the runtime's project."""
+        uv, z = geometry_camera.project(np.asarray(pts, dtype=np.float64).reshape(1, -1, 3), self)
+        return uv[0], z[0]
 
 
 def look_at_camera(eye, target, width: int, height: int, fov_deg: float = 50.0, roll_deg: float = 0.0,
                    cx: float | None = None, cy: float | None = None) -> Camera:
     """A camera at ``eye`` looking at ``target`` (world up +y) with horizontal field of view
-    ``fov_deg`` over the image width."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    f = unit_vector(target - eye)
-    right = cross3(f, np.array([0.0, 1.0, 0.0]))
-    right = unit_vector(right) if np.linalg.norm(right) > 1e-6 else np.array([1.0, 0, 0])
-    up = cross3(right, f)
-    r = np.stack([right, up, -f], axis=1)
-    if roll_deg:
-        r = r @ axis_angle_matrix(np.array([0, 0, 1.0]), math.radians(roll_deg))
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = r, eye
+    ``fov_deg`` over the image width, rolled by ``roll_deg`` (positive: the camera turns
+    counter-clockwise about its viewing axis, as :func:`~anyact_runtime.geometry.camera.look_at_rotation`;
+    looking straight up or down, image right is world +x)."""
     focal = (width / 2) / math.tan(math.radians(fov_deg) / 2)
-    return Camera(pose, focal, focal, width / 2 if cx is None else cx, height / 2 if cy is None else cy,
-                  int(width), int(height))
+    return Camera.look_at(eye, target, math.radians(roll_deg), focal, (int(width), int(height)),
+                          principal=(width / 2 if cx is None else cx, height / 2 if cy is None else cy),
+                          fallback_right=(1.0, 0.0, 0.0), eps=1e-6)
 
 
 def random_camera(verts: np.ndarray, rng: np.random.Generator, width: int, height: int) -> Camera:
