@@ -69,8 +69,8 @@ def test_planted_foot_keeps_its_unfiltered_placement():
     for j in ("Spine", "UpperArm_L"):
         rot[:, J[j]] = axis_rotation("Z", rng.normal(0, 0.05, F))
     m = _standing(rot)
-    planted = planted_runs(m.joints(), FPS)
-    assert planted[:, 0].mean() > 0.9  # the left foot is planted nearly throughout
+    planted = planted_runs(m.joints())
+    assert planted[:, 0].mean() > 0.9  # the left foot is on the floor nearly throughout
     held = clean_motion(m)[0].joints()
     free = clean_motion(m, foot_hold=False)[0].joints()
     src = m.joints()

@@ -18,13 +18,13 @@ Method:
 1. **Filter.** Each joint's local rotation (unit quaternions, signs made continuous over time) and
    the root's position are Gaussian-smoothed over ``smooth`` frames (sigma; the ends extrapolated
    by point reflection, so a steady drift is followed to the last frame), quaternions renormalised.
-2. **Planted feet** are found on the *unfiltered* motion: a foot whose toe is within
-   ``PLANT_HEIGHT`` of the floor and whose centre (ankle + toe) moves slower than ``PLANT_SPEED``,
-   in runs of at least ``MIN_SPAN`` frames.
-3. **Hold.** A filter blends a planted foot with the swing around it, which makes it slide; so
-   over each planted run the ankle goes back to its unfiltered position by two-bone IK (thigh and
+2. **Feet on the floor** are found on the *unfiltered* motion: a foot whose toe is within
+   ``PLANT_HEIGHT`` of the floor, in runs of at least ``MIN_SPAN`` frames.
+3. **Hold.** A filter blends a foot on the floor with the swing around it, which makes it slide;
+   so over each such run the ankle goes back to its unfiltered position by two-bone IK (thigh and
    shin turn; the knee stays on the side it bent to) and the foot to its unfiltered world
-   rotation, easing to the filtered leg over ``EASE`` frames at either end (smoothstep).
+   rotation, easing to the filtered leg over ``EASE`` frames at either end (smoothstep). The
+   filter never moves a foot on the floor, so it adds no foot skating of its own.
 
 ``report``: the filter sigma, whether feet were held, the planted share per foot, and the jitter
 (m/s^3) before and after.
@@ -46,8 +46,7 @@ __all__ = ["clean_motion", "smooth_motion", "planted_runs", "check_sigma", "SMOO
 
 SMOOTH_SIGMA = 0.75   # frames (at the motion's fps): the default Gaussian filter
 DEFAULT_CLEANUP = SMOOTH_SIGMA  # what generate() applies when cleanup is not given
-PLANT_HEIGHT = 0.05   # m: a toe this close to the floor (y = 0) ...
-PLANT_SPEED = 0.75    # m/s: ... whose foot centre moves slower than this is planted
+PLANT_HEIGHT = 0.07   # m: a toe this close to the floor (y = 0) is on the floor (the metrics' contact: 0.05)
 MIN_SPAN = 3          # frames: shorter planted runs are left alone
 EASE = 4              # frames: the lock eases in and out over this many frames at each end of a run
 
@@ -79,17 +78,11 @@ def smooth_motion(motion: Motion, sigma: float) -> Motion:
     return Motion(quat_to_matrix(qs), root, motion.fps, motion.skeleton_offsets.copy())
 
 
-def planted_runs(joints: np.ndarray, fps: float) -> np.ndarray:
-    """``(F, 2)`` bool, left and right foot: planted (step 2) in runs of at least ``MIN_SPAN`` frames."""
+def planted_runs(joints: np.ndarray) -> np.ndarray:
+    """``(F, 2)`` bool, left and right foot: on the floor (step 2), in runs of at least ``MIN_SPAN`` frames."""
     out = np.zeros((len(joints), 2), bool)
-    for side, (_, _, ankle, toe) in enumerate(_LEGS):
-        centre = 0.5 * (joints[:, ankle] + joints[:, toe])
-        speed = np.zeros(len(joints))
-        if len(joints) > 1:
-            v = np.linalg.norm(np.diff(centre[:, [0, 2]], axis=0), axis=-1) * fps
-            speed = np.maximum(np.concatenate([v[:1], v]), np.concatenate([v, v[-1:]]))
-        planted = (joints[:, toe, 1] < PLANT_HEIGHT) & (speed < PLANT_SPEED)
-        for a, b in _runs(planted):
+    for side, (_, _, _, toe) in enumerate(_LEGS):
+        for a, b in _runs(joints[:, toe, 1] < PLANT_HEIGHT):
             if b - a >= MIN_SPAN:
                 out[a:b, side] = True
     return out
@@ -143,7 +136,7 @@ def clean_motion(motion: Motion, smooth: float = SMOOTH_SIGMA, foot_hold: bool =
     sigma = check_sigma(smooth)
     off = motion.skeleton_offsets
     wr0, wp0 = motion.world()
-    planted = planted_runs(wp0, motion.fps)
+    planted = planted_runs(wp0)
     out = smooth_motion(motion, sigma)
     report = {"smooth": sigma, "foot_hold": bool(foot_hold),
               "planted_share": [float(planted[:, 0].mean()), float(planted[:, 1].mean())],

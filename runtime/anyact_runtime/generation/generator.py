@@ -30,7 +30,6 @@ like K = 1 does (so K = 1 is the plain draw and every K >= 2 contains it), candi
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,42 +40,11 @@ from ..motion.features import FPS, features_to_motion
 from ..motion.motion import Motion
 from ..resources import models_dir
 from ..sessions import session
-from .sampling import guide, masked_decode, masked_decode_batch, residual_decode_batch, softmax
+from .sampling import SampleOptions, guide, masked_decode, masked_decode_batch, residual_decode_batch, softmax
 from .text import TextEncoder
 
 MAX_SECONDS_DEFAULT = 10.0
-MAX_CANDIDATES = 16
 SPLIT_CHECK_ATOL = 1e-4  # the base graph's u/t logits vs the cue graph's cue_drop = 1 rows
-
-
-@dataclass
-class SampleOptions:
-    steps: int = 10
-    cond_scale: float = 4.0
-    keep_ratio: float = 0.1
-    temperature: float = 1.0
-    residual_temperature: float = 1.0
-    cue_scale: float = 2.0
-    residual_layers: int | None = None  # None: the model card's default
-    candidates: int = 1  # best-of-K against the cue (needs a cue when > 1), 1..MAX_CANDIDATES
-
-    def validate(self) -> None:
-        if isinstance(self.candidates, (bool, np.bool_)) or not (
-                isinstance(self.candidates, (int, np.integer)) and 1 <= self.candidates <= MAX_CANDIDATES):
-            raise AnyActError(f"candidates must be an integer in 1..{MAX_CANDIDATES}, got {self.candidates!r}")
-        if not (isinstance(self.steps, (int, np.integer)) and 1 <= self.steps <= 100):
-            raise AnyActError(f"steps must be an integer in 1..100, got {self.steps!r}")
-        for name in ("cond_scale", "cue_scale", "keep_ratio", "temperature", "residual_temperature"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise AnyActError(f"{name} must be a finite number, got {v!r}")
-        if not 0 < self.keep_ratio <= 1:
-            raise AnyActError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
-        if self.temperature <= 0 or self.residual_temperature <= 0:
-            raise AnyActError("temperatures must be > 0")
-        if self.residual_layers is not None and not (isinstance(self.residual_layers, (int, np.integer))
-                                                     and 0 <= self.residual_layers <= 5):
-            raise AnyActError(f"residual_layers must be an integer in 0..5, got {self.residual_layers!r}")
 
 
 def candidate_rngs(seed: int, k: int) -> list[np.random.Generator]:
@@ -446,18 +414,14 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     than 10 s, up to 60 s, is generated in overlapping windows (:mod:`.windows`;
     ``info["windows"]`` holds them and the seam frames); text-only ``seconds`` stay <= 10.
 
-    ``refine`` (0..1; default ``None`` = :data:`DEFAULT_REFINE` with a cue, nothing without one):
-    the cue-fit refinement (:func:`~anyact_runtime.generation.refine.refine_to_cue`), a geometric post-process
-    that bends the head and limbs towards the cue in its best view at that strength, planted feet
-    kept; ``info["refine"]`` holds JD-Min before (the learned result) and after. ``refine=0`` gives
-    the learned result alone. On by default because ``make eval`` / ``make eval-ood`` measured it
-    closer to the cue with no worse jitter, foot skating or floating (README, issue 10 §5).
-
-    ``cleanup`` (a Gaussian sigma in frames, 0..5; default ``None`` = :data:`DEFAULT_CLEANUP`; 0: off):
-    the clean-up filter (:func:`~anyact_runtime.generation.cleanup.clean_motion`), a geometric
-    post-process on every generated motion, after the refinement: joint rotations and root are
-    low-passed, planted feet keep their unfiltered placement; ``info["cleanup"]`` holds the jitter
-    before and after.
+    Post-processes (geometric, never part of the learned result; README "Cue-fit refinement",
+    "Clean-up filter"): ``refine`` (0..1; default ``None`` = :data:`DEFAULT_REFINE` with a cue,
+    nothing without one) bends the head and limbs towards the cue in its best view
+    (:func:`~anyact_runtime.generation.refine.refine_to_cue`; ``info["refine"]``: JD-Min before and
+    after; ``refine=0``: the learned result alone). ``cleanup`` (a sigma in frames, 0..5; default
+    ``None`` = :data:`~anyact_runtime.generation.cleanup.DEFAULT_CLEANUP`; 0: off) then low-passes
+    rotations and root, feet on the floor kept (:func:`~anyact_runtime.generation.cleanup.clean_motion`;
+    ``info["cleanup"]``: jitter before and after).
 
     Edits (see :mod:`anyact_runtime.motion.edits`), applied to the generated motion in this order:
     ``path`` (planar waypoints in metres, a post-hoc root override), ``jump_height`` (factor),

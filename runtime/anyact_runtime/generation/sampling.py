@@ -19,11 +19,45 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import AnyActError
+
 UniformFn = Callable[[tuple[int, ...]], np.ndarray]
 LOCKED = 1e5
+MAX_CANDIDATES = 16
+
+
+@dataclass
+class SampleOptions:
+    steps: int = 10
+    cond_scale: float = 4.0
+    keep_ratio: float = 0.1
+    temperature: float = 1.0
+    residual_temperature: float = 1.0
+    cue_scale: float = 2.0
+    residual_layers: int | None = None  # None: the model card's default
+    candidates: int = 1  # best-of-K against the cue (needs a cue when > 1), 1..MAX_CANDIDATES
+
+    def validate(self) -> None:
+        if isinstance(self.candidates, (bool, np.bool_)) or not (
+                isinstance(self.candidates, (int, np.integer)) and 1 <= self.candidates <= MAX_CANDIDATES):
+            raise AnyActError(f"candidates must be an integer in 1..{MAX_CANDIDATES}, got {self.candidates!r}")
+        if not (isinstance(self.steps, (int, np.integer)) and 1 <= self.steps <= 100):
+            raise AnyActError(f"steps must be an integer in 1..100, got {self.steps!r}")
+        for name in ("cond_scale", "cue_scale", "keep_ratio", "temperature", "residual_temperature"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise AnyActError(f"{name} must be a finite number, got {v!r}")
+        if not 0 < self.keep_ratio <= 1:
+            raise AnyActError(f"keep_ratio must be in (0, 1], got {self.keep_ratio}")
+        if self.temperature <= 0 or self.residual_temperature <= 0:
+            raise AnyActError("temperatures must be > 0")
+        if self.residual_layers is not None and not (isinstance(self.residual_layers, (int, np.integer))
+                                                     and 0 <= self.residual_layers <= 5):
+            raise AnyActError(f"residual_layers must be an integer in 0..5, got {self.residual_layers!r}")
 
 
 def num_masked_schedule(n_tokens: int, steps: int) -> np.ndarray:
