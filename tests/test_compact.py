@@ -16,6 +16,7 @@ from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
 from anyact_export import compact as C  # noqa: E402
 from anyact_export import fp16_storage as S  # noqa: E402
+from anyact_export import parity as P  # noqa: E402
 from anyact_runtime.resources import MODEL_KINDS, models_dir  # noqa: E402
 from anyact_runtime.sessions import session  # noqa: E402
 
@@ -162,7 +163,7 @@ def test_compact_in_place_updates_the_card(base_copy):
     entry = card["graphs"]["decoder.onnx"]
     assert entry["sha256"] == _sha(graph) != old_sha and entry["bytes"] == graph.stat().st_size < old_bytes
     assert entry["fp32_sha256"] == old_sha and entry["weights_storage"] == "fp16"
-    assert entry["storage_parity"]["fp16"]["features_max_abs"] <= C.DECODER_TOLERANCE["features_max_abs"]
+    assert entry["storage_parity"]["fp16"]["features_max_abs"] <= P.DECODER_TOLERANCE["features_max_abs"]
     assert card["graphs"]["mask_transformer.onnx"].get("weights_storage") is None  # only this graph
     assert C.storage(onnx.load(str(graph))) == "fp16"
     # a second run does nothing; the CLI says so
@@ -208,7 +209,7 @@ def test_compact_refuses_a_stale_card(base_copy):
         C.compact(base_copy / "length_estimator.onnx", log=lambda _: None)
     assert C.main([str(base_copy / "length_estimator.onnx")]) == 2
     with pytest.raises(C.CompactError, match="no parity check"):
-        C.check_parity(base_copy / "base.json", base_copy / "base.json")
+        P.check_parity(base_copy / "base.json", base_copy / "base.json")
 
 
 def test_token_parity_tells_different_graphs_apart(tiny_base, tmp_path):
@@ -217,12 +218,12 @@ def test_token_parity_tells_different_graphs_apart(tiny_base, tmp_path):
     pytest.importorskip("torch")
     from anyact_export.generator import export_models, tiny_models
     graph = tiny_base / "mask_transformer.onnx"
-    same = C.check_parity(graph, graph, prompts=("a person walks forward",), seeds=(0,))
+    same = P.check_parity(graph, graph, prompts=("a person walks forward",), seeds=(0,))
     assert same["passed"] and same["sequences_differing"] == 0 and same["logits_max_abs_diff"] == 0
     other = tmp_path / "other"
     tok, mask, res, length = tiny_models(seed=4)
     export_models(other, tok, mask, res, length, np.zeros(257, np.float32), np.ones(257, np.float32))
-    diff = C.check_parity(graph, other / "mask_transformer.onnx", prompts=("a person walks forward",), seeds=(0, 1))
+    diff = P.check_parity(graph, other / "mask_transformer.onnx", prompts=("a person walks forward",), seeds=(0, 1))
     assert not diff["passed"] and diff["sequences_differing"] > 0
 
 

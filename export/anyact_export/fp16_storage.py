@@ -2,9 +2,9 @@
 
 :func:`store_fp16` writes the compact graph (compute stays fp32: a ``Cast`` in front of the graph
 gives each weight back under its original name), :func:`storage` says how a graph stores its
-weights, :func:`fp32_initializers` gives the values a graph computes with. The parity checks and
-the in-place command with its model card are :mod:`anyact_export.compact`; its docstring
-explains the scheme and its bars.
+weights, :func:`fp32_initializers` gives the values a graph computes with. The in-place command
+with its model card is :mod:`anyact_export.compact` (its docstring explains the scheme), the
+parity checks it runs are :mod:`anyact_export.parity` (its docstring gives their bars).
 """
 from __future__ import annotations
 
