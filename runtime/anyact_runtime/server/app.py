@@ -1,6 +1,6 @@
-"""``anyact serve`` on an ASGI stack: a Starlette app (:mod:`.routes`) served by uvicorn with the
-connection guard of :mod:`.guard`, plus the lifecycle (data directory lock, recovery, worker
-pool, retention, graceful stop).
+"""``anyact serve`` on an ASGI stack: a Starlette app (:mod:`.routes`, :mod:`.job_routes`) served
+by uvicorn with the connection guard of :mod:`.guard`, plus the lifecycle (data directory lock,
+recovery, worker pool, retention, graceful stop).
 
 Every request first passes :class:`Checks` (Host against the bound address, Origin on
 state-changing requests, the bearer token); every error is JSON ``{"error", "status", "field"}``.
@@ -33,8 +33,9 @@ from .errors import HttpError
 from .guard import MAX_HEAD_BYTES, Guard, protocol_class
 from .jobs import JobStore
 from .pool import WorkerPool
+from .responses import jresp
 from .retention import Janitor
-from .routes import AUTH_COOKIE, ROUTES, VERSION, jresp
+from .routes import AUTH_COOKIE, ROUTES, VERSION
 from .settings import ServerContext, Settings, host_allowed, is_loopback_host, origin_key, retry_after_seconds, split_host  # noqa: F401
 from .uploads import Body, header
 
