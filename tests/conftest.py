@@ -8,6 +8,9 @@ from pathlib import Path
 
 import pytest
 
+# the server tests' harness asserts (ServerProcess): rewritten like the tests' own
+pytest.register_assert_rewrite("tests.server_harness")
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"
 SHARED = Path(os.environ.get("ANYACT_SHARED", ROOT.parent / "shared"))

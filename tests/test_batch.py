@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from anyact_runtime.batch import read_manifest, run_batch
-from tests.test_server import direct_bvh, make_cue_file
+from tests.server_harness import direct_bvh, make_cue_file
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.test_server import CUE_MODEL, ServerProcess, bvh_frames
+from tests.server_harness import CUE_MODEL, ServerProcess, bvh_frames
 
 pytestmark = pytest.mark.browser
 

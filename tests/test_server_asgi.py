@@ -24,7 +24,7 @@ import time
 import pytest
 import tomllib
 
-from tests.test_server import ROOT, ServerProcess
+from tests.server_harness import ROOT, ServerProcess
 from tests.test_server_hardening import read_all
 
 EXTRA = ("starlette", "uvicorn", "python_multipart")

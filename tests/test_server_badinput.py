@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.test_server import ServerProcess, make_cue_file, multipart
+from tests.server_harness import ServerProcess, make_cue_file, multipart
 from tests.test_video import write_video
 
 UPLOAD_MB = 12

@@ -19,7 +19,7 @@ import time
 import pytest
 
 from anyact_runtime.server.bench import drip, open_slow_sockets
-from tests.test_server import ServerProcess, db_rows, pid_alive, server_factory  # noqa: F401
+from tests.server_harness import ServerProcess, db_rows, pid_alive, server_factory  # noqa: F401
 
 HEAD_S, REQUEST_S, PER_CLIENT = 2, 3, 16
 
@@ -275,7 +275,7 @@ def test_bearer_token_auth_and_required_beyond_loopback(server_factory, tmp_path
     import subprocess
     import sys
 
-    from tests.test_server import ROOT
+    from tests.server_harness import ROOT
     # binding beyond loopback without a token: refused at start, exit 2
     bad = subprocess.run([sys.executable, "-m", "anyact_runtime.server", "--host", "0.0.0.0", "--port", "0",
                           "--data", str(tmp_path / "x")], capture_output=True, text=True, timeout=60, cwd=str(ROOT),
