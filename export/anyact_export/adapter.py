@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
+from anyact_runtime.cards import read_card, write_card
 from anyact_runtime.cue.layout import LOCAL2D_DIM, TOKEN_STRIDE
 from anyact_training.adapters.adapter import Adapter, adapted_logits
 
@@ -57,7 +58,7 @@ def export_cue_graph(out: Path, base, adapter: Adapter, card: dict | None = None
     card = dict(card or {})
     card["graph"] = {"file": path.name, "bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     card["cue_channels"] = "per frame: 10 x (x, y) normalised cue joints (order of CUE_JOINT_NAMES), then 10 mask flags"
-    (out / "condition.json").write_text(json.dumps(card, indent=1))
+    write_card(out / "condition.json", card)
     return card
 
 
@@ -79,7 +80,7 @@ def main(argv=None) -> int:
     previous = None
     old_card = args.out / "condition.json"
     if old_card.exists():
-        old = json.loads(old_card.read_text())
+        old = read_card(old_card)
         previous = old.get("previous") if old.get("training", {}).get("val") == st["eval"] else {
             k: old[k] for k in ("name", "data", "recipe", "training", "evaluation") if k in old}
     card = {"name": "AnyAct 2D local adapter (2D-LA) on the frozen base", "command": "make export-condition",

@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from anyact_runtime.cards import BlazePoseCard
+
 NPM_PACKAGE = "@mediapipe/pose"
 OPSET = 17
 
@@ -158,7 +160,7 @@ def main(argv=None) -> int:
         "sha256": _sha256(graph),
         "bytes": graph.stat().st_size,
     }
-    (out / "blazepose.json").write_text(json.dumps(card, indent=1) + "\n")
+    BlazePoseCard.from_dict(card).write(out / "blazepose.json")
     print(json.dumps({"graph": str(graph), "bytes": card["bytes"], "parity": par}, indent=1))
     return 0
 

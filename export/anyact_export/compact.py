@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import os
 import shutil
 import sys
@@ -49,6 +48,8 @@ import time
 from pathlib import Path
 
 import onnx
+
+from anyact_runtime.cards import read_card, write_card
 
 from .fp16_storage import (
     FP16_INT8,
@@ -88,7 +89,7 @@ def _card_entry(graph: Path, sha: str) -> tuple[Path, dict, dict]:
         return None
 
     for card_path in sorted(graph.parent.glob("*.json")):
-        card = json.loads(card_path.read_text())
+        card = read_card(card_path)
         entry = find(card)
         if entry is not None:
             return card_path, card, entry
@@ -175,7 +176,7 @@ def compact(graph: str | Path, *, check: bool = True, retry: bool = False, stora
         log(f"{graph}: kept fp32 (no storage passed its parity check)")
     fields = {STORAGE_KEY: chosen, "storage_parity": results}
     entry.update(fields)
-    card_path.write_text(json.dumps(card, indent=1))
+    write_card(card_path, card)
     log(f"{card_path}: updated")
     return fields
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from anyact_runtime.cards import BaseCard
 from anyact_training.data.tokens import load_tokenizer
 from anyact_training.errors import TrainingError, run_main
 from anyact_training.models.recover import graph_weights
@@ -39,7 +40,7 @@ def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
     path = out / "decoder.onnx"
     export_decoder_graph(DecoderGraph(tok, old["mean"], old["std"]), tok.c.num_quantizers, path)
     card_path = out / "base.json"
-    card = json.loads(card_path.read_text())
+    card = BaseCard.load(card_path).raw
     card.setdefault("graphs", {})[path.name] = {"bytes": path.stat().st_size,
                                                "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     card["decoder_finetune"] = {
@@ -47,7 +48,7 @@ def export_decoder(tokenizer_ckpt: Path, out: Path) -> dict:
         "what": "encoder trained against the shipped decoder, then encoder + decoder fine-tuned on the train split plus "
                 "the procedural families (anyact_training.synth.motion) with the 6 codebooks fixed",
         "steps": st["step"], "val": st.get("eval"), "args": st["config"].get("args")}
-    card_path.write_text(json.dumps(card, indent=1))
+    BaseCard.from_dict(card).write(card_path)
     return card["decoder_finetune"]
 
 

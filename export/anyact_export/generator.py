@@ -18,6 +18,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from anyact_runtime.cards import BaseCard
 from anyact_training.models.generator import LengthEstimator, MaskTransformer, ResidualTransformer, TransformerConfig
 from anyact_training.models.tokenizer import RVQVAE, TokenizerConfig
 
@@ -94,7 +95,7 @@ def export_models(out: Path, tokenizer: RVQVAE, mask: MaskTransformer, residual:
                       "transformer": c.to_dict(), "tokenizer": tokenizer.c.to_dict()}
     card["graphs"] = {p.name: {"bytes": p.stat().st_size, "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
                       for p in sorted(out.glob("*.onnx"))}
-    (out / "base.json").write_text(json.dumps(card, indent=1))
+    BaseCard.from_dict(card).write(out / "base.json")
     return card
 
 

@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from anyact_runtime import sessions
+from anyact_runtime.cards import TextEncoderCard
 from anyact_runtime.generation.text import (
     CARD_NAME,
     GRAPH_NAME,
@@ -357,7 +358,7 @@ def export_text_encoder(out_dir: str | Path, quantize: bool = True, max_length: 
             d = tmp / name
             d.mkdir()
             shutil.copyfile(out_dir / VOCAB_NAME, d / VOCAB_NAME)
-            (d / CARD_NAME).write_text(json.dumps({"max_length": max_length}))
+            TextEncoderCard(max_length=max_length).write(d / CARD_NAME)
             return d
 
         fp32 = candidate("fp32")
@@ -456,7 +457,7 @@ def export_text_encoder(out_dir: str | Path, quantize: bool = True, max_length: 
                      "onnxruntime": onnxruntime.__version__, "python": sys.version.split()[0]},
         "command": COMMAND,
     }
-    (out_dir / CARD_NAME).write_text(json.dumps(card, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+    TextEncoderCard.from_dict(card).write(out_dir / CARD_NAME)
     log(f"wrote {dst} ({card['bytes'] / 1e6:.1f} MB, {card['quantization']}), "
         f"encode latency {latency:.1f} ms")
     return card

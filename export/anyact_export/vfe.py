@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from anyact_runtime.cards import HeadCard
 from anyact_training.models.keypoint_head import HeadConfig, KeypointNet
 
 from .generator import export_onnx
@@ -29,7 +30,7 @@ def export_head(model: KeypointNet, path: Path, card: dict | None = None) -> dic
     card.update(input_size=s, stride=model.c.stride, head=model.c.to_dict(),
                 graph={"file": path.name, "bytes": path.stat().st_size,
                        "sha256": hashlib.sha256(path.read_bytes()).hexdigest()})
-    path.with_suffix(".json").write_text(json.dumps(card, indent=1))
+    HeadCard.from_dict(card).write(path.with_suffix(".json"))
     return card
 
 
