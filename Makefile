@@ -144,8 +144,8 @@ export-condition: $(VENV)/.full
 eval: $(VENV)/.full data
 	$(PY) -m anyact_training.eval.condition --takes 100 --out results/condition.md
 	$(PY) -m anyact_training.eval.condition --takes 100 --prompt neutral --methods b0,b --out results/condition_neutral.md
-	$(PY) -m anyact_training.eval.condition --takes 100 --methods b0 --refine 1.0 --out results/condition_refine.md
-	$(PY) -m anyact_training.eval.condition --takes 100 --methods b0 --prompt neutral --refine 1.0 --out results/condition_neutral_refine.md
+	$(PY) -m anyact_training.eval.condition --takes 100 --methods b0 --refine 1.0 --cleanup 0.75 --out results/condition_refine.md
+	$(PY) -m anyact_training.eval.condition --takes 100 --methods b0 --prompt neutral --refine 1.0 --cleanup 0.75 --out results/condition_neutral_refine.md
 
 # ---- path B of the video feature extractor: synthetic renders -> keypoint heads -> ONNX ------
 .PHONY: render-deps browser-deps vfe-data train-vfe export-vfe eval-vfe demo-clip

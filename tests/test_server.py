@@ -108,8 +108,8 @@ def test_cue_jobs_identical_to_generate(server_factory, tmp_path):
     srv = server_factory(workers=1).start()
     cues = [make_cue_file(tmp_path / f"cue{i}.npz", frames=40 + 8 * i, seed=i) for i in range(2)]
     ids = []
-    # the second job also sets the cue-fit refinement and best-of-K (the first gets their defaults)
-    extra = [{}, {"refine": 0.5, "candidates": 2}]
+    # the second job also sets the cue-fit refinement, best-of-K and the clean-up filter (the first gets their defaults)
+    extra = [{}, {"refine": 0.5, "candidates": 2, "cleanup": 0}]
     for i, c in enumerate(cues):
         status, body, _ = srv.submit([("cue", c.read_bytes(), c.name), ("text", "a person does jumping jacks"),
                                       ("options", json.dumps({"seed": 5 + i, "cond_scale": 4, "cue_scale": 2.5,
@@ -128,6 +128,9 @@ def test_cue_jobs_identical_to_generate(server_factory, tmp_path):
         ref = job["result"]["refine"]  # on by default with a cue (strength 1), 0.5 when asked
         assert ref["strength"] == (1.0 if i == 0 else 0.5) and {"jd_min_before", "jd_min_after"} <= set(ref)
         assert ("candidates" in job["result"]) == (i == 1)
+        assert ("cleanup" in job["result"]) == (i == 0)  # on by default, off with cleanup 0
+        if i == 0:
+            assert job["result"]["cleanup"]["jitter_after"] < job["result"]["cleanup"]["jitter_before"]
         assert bvh_frames(data, tmp_path) == job["result"]["frames"]
         status, _, cue_bytes = srv.request("GET", f"/jobs/{jid}/cue.npz")
         assert status == 200 and cue_bytes == cues[i].read_bytes()

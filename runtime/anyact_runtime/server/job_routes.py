@@ -303,7 +303,7 @@ def _validate(ctx: ServerContext, parts: dict, text_raw, options_obj, tmp: Path)
         if text is None:
             raise HttpError(400, "nothing to do: give a 'text' prompt, and/or a 'video' file or a 'cue' .npz",
                             "text")
-        for k in ("stride", "allow_sparse"):
+        for k in ("stride", "allow_sparse", "reanchor"):
             if k in options:
                 raise HttpError(400, f"options.{k} only applies to a video job", f"options.{k}")
         for k, off in (("refine", 0.0), ("candidates", 1)):
@@ -314,9 +314,12 @@ def _validate(ctx: ServerContext, parts: dict, text_raw, options_obj, tmp: Path)
         if "seconds" in options:
             raise HttpError(400, "options.seconds cannot be used with a video or a cue: its length sets the "
                                  "motion's", "options.seconds")
-        for k in ("stride", "allow_sparse"):
+        for k in ("stride", "allow_sparse", "reanchor"):
             if cue is not None and k in options:
                 raise HttpError(400, f"options.{k} only applies to a video job", f"options.{k}")
+        if options.get("reanchor") and kp_part is None:
+            raise HttpError(400, "options.reanchor re-anchors the tracks of clicked keypoints: give 'keypoints' "
+                                 "with the video", "options.reanchor")
     with validation_slot(ctx):
         if video is not None:
             if video.size == 0:
