@@ -156,6 +156,11 @@ def test_cmu_takes(tmp_path):
         assert len(moving) >= 8, (name, corr)
         assert min(moving.values()) > 0.8, (name, moving)
         assert np.mean([r for r, _ in corr.values()]) > 0.85, (name, corr)
+        # the toes bend about their local y axis only, as in the Bandai data; they are leaves, so
+        # every joint position is that of the untouched transfer
+        toes = motion.rotations[:, [sk.JOINT_INDEX["Toes_L"], sk.JOINT_INDEX["Toes_R"]]]
+        np.testing.assert_allclose(toes[..., 1, :], np.broadcast_to([0.0, 1.0, 0.0], toes.shape[:-2] + (3,)), atol=1e-12)
+        assert all(sk.PARENTS[k] not in (sk.JOINT_INDEX["Toes_L"], sk.JOINT_INDEX["Toes_R"]) for k in range(sk.NUM_JOINTS))
         # a saved and reloaded take is the same motion (what `make data` does)
         motion.save_bvh(tmp_path / "rt.bvh")
         assert np.abs(Motion.load_bvh(tmp_path / "rt.bvh").joints() - motion.joints()).max() < 1e-4
@@ -208,6 +213,18 @@ def test_unknown_rig_and_missing_joints_give_clear_errors():
         retarget(take, "maya")
     with pytest.raises(ValueError, match="joint map must cover"):
         RigMap("half", {"Hips": "a"}, None)
+
+
+def test_toe_hinge_keeps_the_bend_about_y_only():
+    from anyact_training.data.retarget import toe_hinge
+    bend = euler_to_matrix(np.array([[0.0, 0.4, 0.0]]), "XYZ")     # 0.4 rad about y: kept as it is
+    np.testing.assert_allclose(toe_hinge(bend), bend, atol=1e-12)
+    for side in ([0.3, 0.0, 0.0], [0.0, 0.0, -0.2]):                   # about x, about z: gone
+        np.testing.assert_allclose(toe_hinge(euler_to_matrix(np.array([side]), "XYZ")), np.eye(3)[None], atol=1e-12)
+    mixed = euler_to_matrix(np.array([[0.2, 0.5, -0.1]]), "XYZ")
+    h = toe_hinge(mixed)[0]
+    np.testing.assert_allclose(h[1], [0.0, 1.0, 0.0], atol=1e-12)   # a rotation about y ...
+    assert 0.3 < np.arctan2(h[0, 2], h[0, 0]) < 0.7                  # ... by about the y part of the input
 
 
 def test_rotation_between():

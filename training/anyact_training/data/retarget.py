@@ -25,7 +25,12 @@ Method (numpy, per frame, exact FK on our skeleton, so bone lengths are ours by 
    bones or intermediate joints differ. The Hips take the source's right -> left hip line exactly
    and the transferred spine direction bent as far as the source's spine base moved off its rigid
    rest place on the source hip joint (CC_Base bends at a Waist joint between them). End joints
-   (Head, Hands, Toes) keep the transferred rotation. Feet go flat to flat: rigs place the ankle
+   Head and Hands keep the transferred rotation. The **Toes keep only their hinge**: in the Bandai
+   data the toe bends about its local y axis alone (17 ± 7 degrees; the axis varies by under 0.03),
+   so from other rigs the transferred toe rotation is reduced to its part about that axis
+   (swing-twist). The rest, abduction and twist the models never saw, had put HDM05's toe
+   features 50 standard deviations off the training data. The Toes are leaves, so no joint
+   position changes. Feet go flat to flat: rigs place the ankle
    and ball joints differently (the ankle -> ball bone of a planted foot points 39.6 degrees down
    in our skeleton, 13 in CC_Base, 30 in HDM05's ASF), so the foot and toe directions are pitched
    by the difference about the foot's left axis.
@@ -50,7 +55,7 @@ import numpy as np
 from anyact_runtime.errors import AnyActError
 from anyact_runtime.motion import skeleton as sk
 from anyact_runtime.motion.motion import Motion, local_rotations
-from anyact_runtime.motion.rotations import quat_to_matrix, rotation_between
+from anyact_runtime.motion.rotations import matrix_to_quat, quat_to_matrix, rotation_between
 
 from .mocap_readers import SourceTake
 
@@ -342,6 +347,17 @@ def _about_left(world: np.ndarray, name: str, angle: float) -> np.ndarray:
     return quat_to_matrix(q)
 
 
+def toe_hinge(rot: np.ndarray) -> np.ndarray:
+    """Rotations (..., 3, 3) reduced to their twist about the local y axis (the Bandai toe hinge):
+    the quaternion (w, x, y, z) -> (w, 0, y, 0) normalised (the identity where both are 0)."""
+    q = matrix_to_quat(rot)
+    h = np.zeros_like(q)
+    h[..., 0], h[..., 2] = q[..., 0], q[..., 2]
+    n = np.linalg.norm(h, axis=-1, keepdims=True)
+    h = np.where(n > 1e-12, h / np.maximum(n, 1e-12), np.array([1.0, 0.0, 0.0, 0.0]))
+    return quat_to_matrix(h)
+
+
 def retarget(take: SourceTake, rig: RigMap | str | None = None, *, grounded: bool = True) -> Motion:
     """A SourceTake -> a Motion on our 22-joint skeleton at the take's fps (see the module doc)."""
     rig = _resolve(take, rig)
@@ -376,6 +392,9 @@ def retarget(take: SourceTake, rig: RigMap | str | None = None, *, grounded: boo
             w = rotation_between(d_ours, d_src) @ w
         world[:, j] = w
     local = local_rotations(world)
+    if rig is not BANDAI_RIG:  # see step 3: the toes bend about their local y axis only
+        toes = [sk.JOINT_INDEX["Toes_L"], sk.JOINT_INDEX["Toes_R"]]
+        local[:, toes] = toe_hinge(local[:, toes])
     src_leg = leg_length(wp, src)
     if not src_leg > 1e-6:
         raise RetargetError(f"{take.path}: the source's legs have zero length")

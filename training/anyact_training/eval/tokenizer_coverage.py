@@ -10,6 +10,11 @@ root-relative MPJPE of the forward-kinematics joints (mm) on: Bandai-Namco val t
 knows), the procedural families (held-out seed), and HDM05 cut actions per class (real motion
 never trained on; evaluation only, `make ood-data`). A cue cannot be followed to a pose that the
 vocabulary cannot express: this table bounds what any adapter can do.
+
+A second table says how far each set's *features* sit from the data the tokenizer was trained
+on, which the reconstruction error inherits: per set, the mean of (feature - mean) / std (the
+shipped decoder's normalisation) of the hips height, and the joints whose local rotation (6D)
+is furthest off (the largest |mean| over its 6 components). CMU val takes are in this table too.
 """
 from __future__ import annotations
 
@@ -68,6 +73,35 @@ def sets(processed: Path, hdm05: Path, per_class: int, seed: int) -> dict[str, l
     return out
 
 
+ROT6D = 4  # features: dtheta, 2 root velocities, hips height, then 21 joints x 6D local rotations
+
+
+def offset_table(data: dict[str, list[np.ndarray]], mean: np.ndarray, std: np.ndarray, processed: Path) -> list[str]:
+    """Markdown lines: per set, the hips height's mean z-score and the 4 joints furthest off."""
+    from anyact_runtime.motion import skeleton as sk
+    sets_ = dict(data)
+    d = np.load(processed / "val.npz")
+    src = {t["file"]: t.get("source", "bandai") for t in json.loads((processed / "manifest.json").read_text())["takes"]}
+    cmu = [d["features"][s:s + n] for nm, s, n in zip(d["names"], d["starts"], d["lengths"]) if src.get(str(nm)) == "cmu"]
+    if cmu:
+        sets_["CMU val"] = cmu
+    groups = {"procedural (all families)": [k for k in sets_ if k.startswith("procedural")],
+              "HDM05 (all classes)": [k for k in sets_ if k.startswith("HDM05")]}
+    rows = {k: sets_[k] for k in ("bandai val", "CMU val") if k in sets_}
+    rows.update({g: [f for k in ks for f in sets_[k]] for g, ks in groups.items() if ks})
+    lines = ["\nFeature offsets (mean z-score against the shipped decoder's normalisation; 0 = the training data's "
+             "mean, 1 = one standard deviation):\n",
+             "| set | takes | hips height | local rotations furthest off (joint: largest \\|mean z\\| of its 6D) |",
+             "|---|---|---|---|"]
+    for name, feats in rows.items():
+        z = (np.concatenate(feats) - mean) / std
+        per = [(sk.JOINT_NAMES[j], float(np.abs(z[:, ROT6D + 6 * (j - 1):ROT6D + 6 * j].mean(0)).max()))
+               for j in range(1, sk.NUM_JOINTS)]
+        worst = ", ".join(f"{n} {v:.1f}" for n, v in sorted(per, key=lambda x: -x[1])[:4])
+        lines.append(f"| {name} | {len(feats)} | {z[:, 3].mean():+.1f} | {worst} |")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tokenizer", type=Path, action="append", required=True, help="checkpoint (repeat to compare)")
@@ -99,6 +133,7 @@ def main(argv=None) -> int:
     if hd:
         lines.append("| **HDM05 median over classes** | | " + " | ".join(
             f"**{np.median([v[k][0] for k in hd]):.0f}** / {np.median([v[k][1] for k in hd]):.0f}" for v in cols.values()) + " |")
+    lines += offset_table(data, ini["mean"], ini["std"], args.data)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
     args.out.with_suffix(".json").write_text(json.dumps(cols, indent=1))
