@@ -1,4 +1,4 @@
-"""Motion clean-up after decoding: a light temporal filter that leaves planted feet where they were.
+"""Motion clean-up after decoding: a light temporal filter that leaves feet on the floor where they were.
 
     cleaned, report = clean_motion(motion, smooth=SMOOTH_SIGMA, foot_hold=True)
 
@@ -26,8 +26,8 @@ Method:
    rotation, easing to the filtered leg over ``EASE`` frames at either end (smoothstep). The
    filter never moves a foot on the floor, so it adds no foot skating of its own.
 
-``report``: the filter sigma, whether feet were held, the planted share per foot, and the jitter
-(m/s^3) before and after.
+``report``: the filter sigma, whether feet were held, each foot's share of frames on the floor,
+and the jitter (m/s^3) before and after.
 """
 from __future__ import annotations
 
@@ -47,8 +47,8 @@ __all__ = ["clean_motion", "smooth_motion", "planted_runs", "check_sigma", "SMOO
 SMOOTH_SIGMA = 0.75   # frames (at the motion's fps): the default Gaussian filter
 DEFAULT_CLEANUP = SMOOTH_SIGMA  # what generate() applies when cleanup is not given
 PLANT_HEIGHT = 0.07   # m: a toe this close to the floor (y = 0) is on the floor (the metrics' contact: 0.05)
-MIN_SPAN = 3          # frames: shorter planted runs are left alone
-EASE = 4              # frames: the lock eases in and out over this many frames at each end of a run
+MIN_SPAN = 3          # frames: shorter runs on the floor are left to the filter
+EASE = 4              # frames: the hold eases in and out over this many frames at each end of a run
 
 J = sk.JOINT_INDEX
 _LEGS = ((J["UpperLeg_L"], J["LowerLeg_L"], J["Foot_L"], J["Toes_L"]),
@@ -94,7 +94,7 @@ def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _hold_weight(planted: np.ndarray) -> np.ndarray:
-    """``(F,)`` in [0, 1]: 1 over the planted runs, easing to 0 over ``EASE`` frames either side
+    """``(F,)`` in [0, 1]: 1 over the runs on the floor, easing to 0 over ``EASE`` frames either side
     (smoothstep), so lift-off and touch-down blend between the unfiltered and the filtered leg."""
     weight = planted.astype(np.float64)
     for a, b in _runs(planted):
@@ -126,7 +126,7 @@ def _leg_ik(hip: np.ndarray, ankle_t: np.ndarray, knee_now: np.ndarray, l1: floa
 
 
 def clean_motion(motion: Motion, smooth: float = SMOOTH_SIGMA, foot_hold: bool = True) -> tuple[Motion, dict]:
-    """The filtered motion whose planted feet keep their unfiltered placement (see the module
+    """The filtered motion whose feet on the floor keep their unfiltered placement (see the module
     docstring), and its report. ``smooth`` in frames, 0..5 (below 0.5: no filter); ``foot_hold``
     False filters the feet too. AnyActError names a bad argument."""
     if not isinstance(motion, Motion):
@@ -139,7 +139,7 @@ def clean_motion(motion: Motion, smooth: float = SMOOTH_SIGMA, foot_hold: bool =
     planted = planted_runs(wp0)
     out = smooth_motion(motion, sigma)
     report = {"smooth": sigma, "foot_hold": bool(foot_hold),
-              "planted_share": [float(planted[:, 0].mean()), float(planted[:, 1].mean())],
+              "on_floor_share": [float(planted[:, 0].mean()), float(planted[:, 1].mean())],
               "jitter_before": _jerk(wp0, motion.fps)}
     if foot_hold and planted.any() and sigma >= 0.5:
         rot = out.rotations
@@ -165,7 +165,6 @@ def clean_motion(motion: Motion, smooth: float = SMOOTH_SIGMA, foot_hold: bool =
         out = Motion(local_rotations(world), out.root_positions, motion.fps, off.copy())
     report["jitter_after"] = _jerk(out.joints(), motion.fps)
     return out, report
-
 
 
 def _jerk(joints: np.ndarray, fps: float) -> float:
