@@ -13,6 +13,10 @@ ablation protocol; (c) without L_3D; (d) without 3D-GA; (e) without L_O; (f) 3D-
 stage 2; (g) 3D-LA fed ground-truth 3D (upper bound). The ablation protocol (`make
 train-ablations`) is a short stage 2 from the one shared stage-1 run, so (c)-(f) compare with (b'),
 not with (b). Methods whose checkpoint is missing are reported as missing, never silently skipped.
+Row (gt) is the test take itself against its own cue (the floor a perfect motion reaches: the cue's
+perspective camera is not among the 100 orthographic views). ``--refine S`` / ``--cleanup SIGMA``
+add each method after the runtime's post-processes as rows of their own ('+refine', '+cleanup';
+the clean-up rows include text-only, cleaned the same way).
 
     python -m anyact_training.eval.condition [--takes 100] --out results/condition.md
 """
