@@ -9,18 +9,8 @@ import numpy as np
 import pytest
 
 from anyact_runtime.cue.cue import Cue, CueError
-from anyact_runtime.geometry.projection import (
-    DEFAULT_SIZE,
-    AugmentParams,
-    Camera,
-    CameraParams,
-    augment_cue_2d,
-    in_image,
-    look_at_camera,
-    project,
-    project_cue,
-    random_camera,
-)
+from anyact_runtime.geometry.camera import DEFAULT_SIZE, Camera, in_image, look_at_camera, project
+from anyact_runtime.geometry.projection import AugmentParams, CameraParams, augment_cue_2d, project_cue, random_camera
 from anyact_runtime.geometry.views import fixed_views, orthographic_view_project, view_rotation
 from anyact_runtime.motion import skeleton as sk
 

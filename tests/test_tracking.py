@@ -18,7 +18,7 @@ import pytest  # noqa: E402
 
 from anyact_runtime.cue.cue import Cue  # noqa: E402
 from anyact_runtime.cue.keypoints import Keyframe, KeypointError  # noqa: E402
-from anyact_runtime.geometry.projection import look_at_camera, project  # noqa: E402
+from anyact_runtime.geometry.camera import look_at_camera, project  # noqa: E402
 from anyact_runtime.motion.motion import Motion  # noqa: E402
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
 from anyact_runtime.testing.synthetic import fit_camera, procedural_figure, render_clip, render_motion  # noqa: E402

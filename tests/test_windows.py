@@ -16,7 +16,7 @@ from anyact_runtime.cue.cue import Cue  # noqa: E402
 from anyact_runtime.errors import AnyActError  # noqa: E402
 from anyact_runtime.generation.sampling import masked_decode_batch, residual_decode_batch  # noqa: E402
 from anyact_runtime.generation.windows import OVERLAP_TOKENS, plan_windows, seam_jerk, seams  # noqa: E402
-from anyact_runtime.geometry.projection import look_at_camera, project  # noqa: E402
+from anyact_runtime.geometry.camera import look_at_camera, project  # noqa: E402
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
 from anyact_runtime.resources import models_dir  # noqa: E402
 from anyact_runtime.testing.synthetic import procedural_figure, render_clip  # noqa: E402

@@ -28,11 +28,10 @@ import numpy as np
 
 from ..cue.cue import CUE_FPS, Cue
 from ..motion.skeleton import CUE_JOINT_INDICES, CUE_PARTS, JOINT_INDEX, NUM_JOINTS
-from .camera import DEFAULT_SIZE, MIN_DEPTH, Camera, in_image, look_at_camera, project
+from .camera import DEFAULT_SIZE, Camera, in_image, look_at_camera, project
 from .smoothing import gaussian_smooth
 
 __all__ = [
-    "MIN_DEPTH", "DEFAULT_SIZE", "Camera", "project", "in_image", "look_at_camera",
     "CameraParams", "random_camera", "AugmentParams", "augment_cue_2d", "project_cue",
     "LIMB_BASE_JOINTS", "ROOT_JOINT",
 ]
