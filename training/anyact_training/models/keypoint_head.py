@@ -96,3 +96,53 @@ def gaussian_targets(kp: torch.Tensor, visible: torch.Tensor, size: int, stride:
 
 def heatmap_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ((pred - target) ** 2 * (1 + FG_WEIGHT * target)).mean() * 100.0
+
+
+@dataclass
+class FeatureHeadConfig:
+    """A head on frozen BlazePose-lite features (see :mod:`anyact_training.stages.train_keypoints_bp`):
+    ``fine`` channels at S/4 (the landmark graph's heatmap features) and ``coarse`` at S/32."""
+    num_keypoints: int = 17
+    input_size: int = 256
+    fine: int = 32
+    coarse: int = 576
+    width: int = 64
+    blocks: int = 2
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def stride(self) -> int:
+        return 4
+
+
+class FeatureHead(nn.Module):
+    """(fine (B, 32, S/4, S/4), coarse (B, 576, S/32, S/32)) -> (B, K, S/4, S/4) sigmoid heatmaps:
+    the fine map goes down to S/16 (two stride-2 convs), meets the coarse map (1x1, upsampled x2),
+    residual blocks there, then back up with lateral skips (S/8, S/4) to a 3x3 head."""
+
+    def __init__(self, c: FeatureHeadConfig):
+        super().__init__()
+        self.c = c
+        w = c.width
+        self.norm = nn.BatchNorm2d(c.fine)
+        self.down1 = conv_bn(c.fine, 48, 3, 2)                   # S/8
+        self.down2 = conv_bn(48, w, 3, 2)                        # S/16
+        self.coarse = conv_bn(c.coarse, w, 1)                    # S/32
+        self.blocks = nn.Sequential(*[ResBlock(w) for _ in range(c.blocks)])
+        self.lat8 = nn.Conv2d(48, w, 1)
+        self.smooth8 = conv_bn(w, w)
+        self.lat4 = nn.Conv2d(c.fine, w, 1)
+        self.smooth4 = conv_bn(w, 32, 1)
+        self.head = nn.Conv2d(32, c.num_keypoints, 3, 1, 1)
+        nn.init.constant_(self.head.bias, -4.0)
+
+    def forward(self, fine, coarse):
+        f = self.norm(fine)
+        d8 = self.down1(f)
+        y = self.down2(d8) + F.interpolate(self.coarse(coarse), scale_factor=2.0, mode="nearest")
+        y = self.blocks(y)
+        y = self.smooth8(F.interpolate(y, scale_factor=2.0, mode="nearest") + self.lat8(d8))
+        y = self.smooth4(F.relu(F.interpolate(y, scale_factor=2.0, mode="nearest") + self.lat4(f)))
+        return torch.sigmoid(self.head(y))

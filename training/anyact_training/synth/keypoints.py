@@ -186,13 +186,14 @@ def _render_split(renderer: SynthRenderer, kind: str, n: int, seed: int, split_i
 
 
 def build_dataset(out: Path, processed: Path, n_train: int, n_val: int, seed: int = 0, size: int = DEFAULT_SIZE,
-                  progress: Callable[[str], None] | None = None) -> dict:
+                  progress: Callable[[str], None] | None = None, kinds: tuple[str, ...] = ("human", "animal")) -> dict:
     """Writes out/human_{train,val}.npz and out/animal_{train,val}.npz with arrays images
     (N, S, S, 3) uint8, keypoints (N, 17, 2) float32, visible (N, 17) bool (plus in_frame
     (N, 17) bool and species (N,) str), and out/meta.json (counts, seconds, ms per image, species
     histogram, visibility rates). ``n_train``/``n_val`` are per head. Human train images come from
     the 'train' split takes, val from the 'val' split. Deterministic for a seed (every sample has
-    its own generator seeded by (seed, head, split, index))."""
+    its own generator seeded by (seed, head, split, index)). ``kinds`` restricts the build to
+    some heads (then the meta file is meta_{kind}.json, so two builds can share a folder)."""
     out, processed = Path(out), Path(processed)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
@@ -202,7 +203,7 @@ def build_dataset(out: Path, processed: Path, n_train: int, n_val: int, seed: in
         "files": {}, "species": {}, "visible_rate": {}}
     renderer = SynthRenderer(size)
     try:
-        for kind in ("human", "animal"):
+        for kind in kinds:
             for split_id, (split, n) in enumerate((("train", n_train), ("val", n_val))):
                 poses = PoseSource(processed, split) if kind == "human" and n > 0 else None
                 d = _render_split(renderer, kind, n, seed, split_id, poses, progress, counter)
@@ -218,10 +219,11 @@ def build_dataset(out: Path, processed: Path, n_train: int, n_val: int, seed: in
     finally:
         renderer.close()
     meta["seconds"] = round(time.time() - t0, 2)
-    total = 2 * (n_train + n_val)
+    total = len(kinds) * (n_train + n_val)
     meta["images"] = total
     meta["ms_per_image"] = round(1000 * meta["seconds"] / max(total, 1), 2)
-    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    name = "meta.json" if tuple(kinds) == ("human", "animal") else f"meta_{'_'.join(kinds)}.json"
+    (out / name).write_text(json.dumps(meta, indent=2))
     return meta
 
 
@@ -353,6 +355,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val", type=int, default=None, help=f"images per head (default {DEFAULT_VAL})")
     ap.add_argument("--size", type=int, default=DEFAULT_SIZE)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kinds", nargs="+", choices=["human", "animal"], default=["human", "animal"],
+                    help="render only these heads' sets")
     ap.add_argument("--preview", type=Path, default=None,
                     help="write a contact sheet of 32 samples here; with neither --train nor --val given, "
                          "only the preview is written")
@@ -364,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
     meta = build_dataset(a.out, a.processed, DEFAULT_TRAIN if a.train is None else a.train,
                          DEFAULT_VAL if a.val is None else a.val, a.seed, a.size,
-                         progress=lambda s: print(s, file=sys.stderr, flush=True))
+                         progress=lambda s: print(s, file=sys.stderr, flush=True), kinds=tuple(a.kinds))
     print(json.dumps(meta, indent=2))
     return 0
 
