@@ -24,16 +24,18 @@ def test_card_matches_graph(kind):
 
 @pytest.fixture(scope="module")
 def renders():
+    """20 fresh renders per head, at that head's input size (its card)."""
     pytest.importorskip("pyrender")
     from anyact_runtime.testing.synthetic import procedural_figure
     from anyact_training.synth.renderer import SynthRenderer
-    r = SynthRenderer(128)
+    out = {}
     rng = np.random.default_rng(987654)
     joints = procedural_figure(40, 20.0)
-    human = [r.human(joints[i], rng) for i in range(0, 40, 2)]
-    animal = [r.animal(rng) for _ in range(20)]
-    r.close()
-    return {"human": human, "animal": animal}
+    for kind in ("human", "animal"):
+        r = SynthRenderer(KeypointHead(kind).size)
+        out[kind] = [r.human(joints[i], rng) for i in range(0, 40, 2)] if kind == "human" else [r.animal(rng) for _ in range(20)]
+        r.close()
+    return out
 
 
 @pytest.mark.torch
@@ -45,7 +47,7 @@ def test_heads_find_keypoints_on_fresh_renders(kind, renders):
     imgs = np.stack([s[0] for s in renders[kind]])
     kp = np.stack([s[1] for s in renders[kind]])
     vis = np.stack([s[2] for s in renders[kind]])
-    hm = head.heatmaps(imgs)
+    hm = np.concatenate([head.heatmaps(im[None]) for im in imgs])  # one crop at a time, as the runtime runs them
     dec = [decode_heatmaps(h, head.stride) for h in hm]
     res = pck(np.stack([d[0] for d in dec]), np.stack([d[1] for d in dec]), kp, vis, threshold=THRESHOLD)
     assert res["pck@0.1"] > 0.5, res

@@ -138,6 +138,9 @@ def train(args) -> int:
     torch.manual_seed(args.seed)
     other = "human" if args.kind == "animal" else "animal"
     tr, va = load_features(args.features, args.kind, "train"), load_features(args.features, args.kind, "val")
+    for extra in args.extra:  # more train sets (e.g. renders of another seed)
+        more = load_features(extra, args.kind, "train")
+        tr = {k: np.concatenate([tr[k], more[k]]) for k in tr}
     ntr, nva = load_features(args.features, other, "train"), load_features(args.features, other, "val")
     cfg = FeatureHeadConfig(num_keypoints=len(KEYPOINT_SETS[args.kind]))
     model = FeatureHead(cfg)
@@ -189,6 +192,7 @@ def main(argv=None) -> int:
     t = sub.add_parser("train", help="train the head on the features")
     t.add_argument("--kind", choices=["human", "animal"], default="animal")
     t.add_argument("--features", type=Path, default=Path("data/vfe_bp"))
+    t.add_argument("--extra", type=Path, nargs="*", default=[], help="more feature folders (train sets only)")
     t.add_argument("--out", type=Path, default=Path("runs/keypoints_animal_bp"))
     t.add_argument("--steps", type=int, default=1500)
     t.add_argument("--batch", type=int, default=32)
