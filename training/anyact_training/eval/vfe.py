@@ -33,14 +33,18 @@ CLIPS = ("dlclive_dog_clip.avi", "sam2_dog_walkway.mp4", "cockatoo.mp4", "davis_
 
 
 def synthetic(head: KeypointHead, data: Path) -> dict:
+    import cv2
+
     from anyact_runtime.vfe.heads import decode_heatmaps
     val = load_split(data, head.kind, "val")
+    scale = head.size / val["images"].shape[1]  # renders of another size are resized to the head's input
     pts, conf = [], []
-    for i in range(0, len(val["images"]), 32):
-        for hm in head.heatmaps(val["images"][i:i + 32]):
-            p, c = decode_heatmaps(hm, head.stride)
-            pts.append(p)
-            conf.append(c)
+    for im in val["images"]:  # one crop at a time, as the runtime runs them (some heads take batch 1)
+        if scale != 1:
+            im = cv2.resize(im, (head.size, head.size), interpolation=cv2.INTER_LINEAR)
+        p, c = decode_heatmaps(head.heatmaps(im[None])[0], head.stride)
+        pts.append(p / scale)
+        conf.append(c)
     return pck(np.stack(pts), np.stack(conf), val["keypoints"], val["visible"], threshold=THRESHOLD, in_frame=val["in_frame"])
 
 

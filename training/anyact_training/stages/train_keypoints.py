@@ -48,12 +48,13 @@ def flip_perm(kind: str) -> np.ndarray:
     return perm
 
 
-def augment(images: np.ndarray, kp: np.ndarray, vis: np.ndarray, rng: np.random.Generator, perm: np.ndarray):
+def augment(images: np.ndarray, kp: np.ndarray, vis: np.ndarray, rng: np.random.Generator, perm: np.ndarray,
+            scale_range: tuple[float, float] = (0.75, 1.25)):
     """uint8 (B, S, S, 3), kp (B, K, 2) px, vis (B, K) -> float tensors, augmented."""
     b, s = images.shape[0], images.shape[1]
     x = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0
     ang = np.deg2rad(rng.uniform(-30, 30, b))
-    scale = rng.uniform(0.75, 1.25, b)
+    scale = rng.uniform(*scale_range, b)
     shift = rng.uniform(-0.12, 0.12, (b, 2)) * s
     flip = rng.random(b) < 0.5
     kp, vis = kp.copy(), vis.copy()

@@ -95,7 +95,7 @@ def features(args) -> int:
                 j = slice(i, min(i + 64, n))
                 if split == "train":
                     rng = np.random.default_rng([args.seed, 0 if kind == "animal" else 1, i])
-                    x, k2, f2 = augment(d["images"][j], kp[j], inf[j], rng, perm)
+                    x, k2, f2 = augment(d["images"][j], kp[j], inf[j], rng, perm, tuple(args.scale))
                     x, kp[j], inf[j] = x.numpy(), k2.numpy(), f2.numpy()
                     # the visible flags are not warped by augment: keep those still in frame
                     vis[j] = vis[j] & inf[j]
@@ -113,8 +113,28 @@ def load_features(root: Path, kind: str, split: str) -> dict:
     if not (root / f"{kind}_{split}.npz").exists():
         raise TrainingError(f"{root}/{kind}_{split}.npz missing: run `train_keypoints_bp features` first")
     z = np.load(root / f"{kind}_{split}.npz")
-    return {"fine": np.load(root / f"{kind}_{split}.fine.npy"), "coarse": np.load(root / f"{kind}_{split}.coarse.npy"),
+    return {"fine": np.load(root / f"{kind}_{split}.fine.npy", mmap_mode="r"),
+            "coarse": np.load(root / f"{kind}_{split}.coarse.npy", mmap_mode="r"),
             "keypoints": z["keypoints"].astype(np.float32), "visible": z["visible"], "in_frame": z["in_frame"]}
+
+
+class Stacked:
+    """Several memory-mapped (N_i, ...) arrays read as one, without copying."""
+
+    def __init__(self, parts):
+        self.parts = parts
+        self.ends = np.cumsum([len(p) for p in parts])
+
+    def __len__(self) -> int:
+        return int(self.ends[-1])
+
+    def __getitem__(self, idx):
+        if isinstance(idx, slice):
+            idx = np.arange(len(self))[idx]
+        idx = np.asarray(idx)
+        part = np.searchsorted(self.ends, idx, side="right")
+        starts = np.concatenate([[0], self.ends[:-1]])
+        return np.stack([self.parts[p][i - starts[p]] for p, i in zip(part, idx)])
 
 
 def _t(a: np.ndarray) -> torch.Tensor:
@@ -138,9 +158,10 @@ def train(args) -> int:
     torch.manual_seed(args.seed)
     other = "human" if args.kind == "animal" else "animal"
     tr, va = load_features(args.features, args.kind, "train"), load_features(args.features, args.kind, "val")
-    for extra in args.extra:  # more train sets (e.g. renders of another seed)
-        more = load_features(extra, args.kind, "train")
-        tr = {k: np.concatenate([tr[k], more[k]]) for k in tr}
+    if args.extra:  # more train sets (e.g. renders of another seed)
+        sets = [tr] + [load_features(e, args.kind, "train") for e in args.extra]
+        tr = {k: Stacked([d[k] for d in sets]) if k in ("fine", "coarse") else np.concatenate([d[k] for d in sets])
+              for k in tr}
     ntr, nva = load_features(args.features, other, "train"), load_features(args.features, other, "val")
     cfg = FeatureHeadConfig(num_keypoints=len(KEYPOINT_SETS[args.kind]))
     model = FeatureHead(cfg)
@@ -185,6 +206,8 @@ def main(argv=None) -> int:
     f.add_argument("--data", type=Path, default=Path("data/vfe_animal256"))
     f.add_argument("--out", type=Path, default=Path("data/vfe_bp"))
     f.add_argument("--kinds", nargs="+", choices=["animal", "human"], default=["animal", "human"])
+    f.add_argument("--scale", type=float, nargs=2, default=[0.75, 1.25],
+                   help="augmentation zoom range (below 1: the character smaller, as in a whole-frame pass)")
     f.add_argument("--limit", type=int, default=None, help="at most this many images per set")
     f.add_argument("--threads", type=int, default=2)
     f.add_argument("--seed", type=int, default=0)
