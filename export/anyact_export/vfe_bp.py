@@ -77,10 +77,10 @@ def main(argv=None) -> int:
     targs = cfg["args"]
     card = {"name": f"AnyAct {kind} keypoint head on BlazePose-lite features", "kind": kind,
             "keypoints": cfg["keypoints"],
-            "command": "python -m anyact_training.synth.keypoints --out data/vfe_animal256 --size 256 --kinds animal "
-                       "--train 8000 --val 600 (and --kinds human --train 2000 --val 200: negatives); "
-                       "python -m anyact_training.stages.train_keypoints_bp features; "
-                       f"python -m anyact_training.stages.train_keypoints_bp train --kind {kind} --steps {targs['steps']}; "
+            "command": "make vfe-bp-data (256-px renders: animals seed 0 8000 + 600 val, seed 1 8000; humans 2000 + 200 "
+                       "as negatives; then train_keypoints_bp features), "
+                       f"python -m anyact_training.stages.train_keypoints_bp train --kind {kind} --steps {targs['steps']} "
+                       f"(make train-vfe-bp; all arguments in training.args), "
                        f"python -m anyact_export.vfe_bp --run {args.run} --out {args.out} (make export-vfe-bp)",
             "data": "synthetic pyrender renders (python -m anyact_training.synth.keypoints), 256 px",
             "backbone": {"graph": "models/vfe/blazepose.onnx (pose_landmark_lite, MediaPipe), frozen, weights as stored there",
