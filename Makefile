@@ -178,7 +178,7 @@ export-vfe: $(VENV)/.full
 # issue 11 §5: the animal head on frozen BlazePose-lite features (train_keypoints_bp.py): 256-px
 # renders (two animal seeds, human negatives), backbone features once, the head, one graph + card
 BP_RUN ?= runs/keypoints_animal_bp16k
-BP_OUT ?= runs/animal_bp
+BP_OUT ?= models/vfe
 .PHONY: vfe-bp-data train-vfe-bp export-vfe-bp
 vfe-bp-data: $(VENV)/.full data render-deps
 	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.keypoints --processed $(DATA)/processed --out $(DATA)/vfe_animal256 --size 256 --kinds animal --train 8000 --val 600
