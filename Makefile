@@ -172,8 +172,10 @@ vfe-data: $(VENV)/.full data render-deps
 train-vfe: $(VENV)/.full
 	$(PY) -m anyact_training.stages.train_keypoints --kind human & p=$$!; $(PY) -m anyact_training.stages.train_keypoints --kind animal && wait $$p
 
+# the human head; the shipped animal head is the BlazePose-feature one (export-vfe-bp below): `--kinds
+# human animal` would put the from-scratch animal head (issue 5's, still trained by train-vfe) back
 export-vfe: $(VENV)/.full
-	$(PY) -m anyact_export.vfe --runs runs --out models/vfe
+	$(PY) -m anyact_export.vfe --runs runs --out models/vfe --kinds human
 
 # issue 11 §5: the animal head on frozen BlazePose-lite features (train_keypoints_bp.py): 256-px
 # renders (two animal seeds, human negatives), backbone features once, the head, one graph + card
