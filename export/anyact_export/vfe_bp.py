@@ -85,8 +85,9 @@ def main(argv=None) -> int:
             "data": "synthetic pyrender renders (python -m anyact_training.synth.keypoints), 256 px",
             "backbone": {"graph": "models/vfe/blazepose.onnx (pose_landmark_lite, MediaPipe), frozen, weights as stored there",
                          "tensors": [FINE, COARSE]},
-            "licence": "backbone: Apache-2.0 (MediaPipe BlazePose, Google; see blazepose.json); "
-                       "head: trained here on our renders (the project's licence)",
+            "licence": "backbone: Apache-2.0 (MediaPipe BlazePose, Google; see blazepose.json); head: trained here on "
+                       "our renders, CC BY-NC 4.0 because its negatives are human renders posed by the Bandai Namco data "
+                       "(as for the human head)",
             "training": {"steps": st["step"], "val": st["eval"], "args": targs},
             "input_size": model.c.input_size, "stride": model.c.stride, "head": model.c.to_dict(),
             "graph": {"file": path.name, "bytes": path.stat().st_size,

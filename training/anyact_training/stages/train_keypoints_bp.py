@@ -30,6 +30,7 @@ import torch
 
 from anyact_runtime.cue.keypoint_sets import KEYPOINT_SETS
 from anyact_runtime.resources import models_dir
+from anyact_runtime.sessions import session
 from anyact_runtime.vfe.heads import decode_heatmaps
 
 from ..common import train_loop
@@ -54,15 +55,6 @@ def cut_backbone(dst: Path, src: Path | None = None) -> Path:
     return dst
 
 
-def backbone_session(path: Path, threads: int = 2):
-    import onnxruntime as ort
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.log_severity_level = 3
-    return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
-
-
 def run_backbone(sess, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """float (B, 3, S, S) in [0, 1] -> fine (B, 32, S/4, S/4), coarse (B, 576, S/32, S/32), float16."""
     fine, coarse = [], []
@@ -78,7 +70,7 @@ def features(args) -> int:
     {kind}_{split}.npz (keypoints, visible, in_frame after the augmentation)."""
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    sess = backbone_session(cut_backbone(out / "backbone.onnx"), args.threads)
+    sess = session(cut_backbone(out / "backbone.onnx"))  # the runtime's session options (2 threads)
     torch.set_num_threads(args.threads)
     for kind in args.kinds:
         perm = flip_perm(kind)
