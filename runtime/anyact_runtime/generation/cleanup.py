@@ -39,6 +39,7 @@ from ..errors import AnyActError
 from ..geometry.metrics import jitter
 from ..geometry.smoothing import gaussian_smooth
 from ..motion import skeleton as sk
+from ..motion.ik import two_bone_ik
 from ..motion.motion import Motion, forward_kinematics, local_rotations
 from ..motion.rotations import matrix_to_quat, quat_to_matrix, rotation_between
 
@@ -106,25 +107,6 @@ def _hold_weight(planted: np.ndarray) -> np.ndarray:
     return weight
 
 
-def _leg_ik(hip: np.ndarray, ankle_t: np.ndarray, knee_now: np.ndarray, l1: float, l2: float):
-    """Analytic two-bone IK over frames: the knee stays on the side it bends to now."""
-    d = ankle_t - hip
-    dist = np.linalg.norm(d, axis=-1, keepdims=True)
-    dhat = d / np.maximum(dist, 1e-9)
-    reach = np.clip(dist, abs(l1 - l2) + 1e-4, (l1 + l2) * (1 - 1e-9))  # a straight leg stays straight
-    ankle = hip + dhat * reach
-    a = (l1 ** 2 - l2 ** 2 + reach ** 2) / (2 * reach)
-    rad = np.sqrt(np.maximum(l1 ** 2 - a ** 2, 0.0))
-    pole = knee_now - hip
-    pole = pole - (pole * dhat).sum(-1, keepdims=True) * dhat
-    n = np.linalg.norm(pole, axis=-1, keepdims=True)
-    fallback = np.cross(dhat, np.array([1.0, 0.0, 0.0]))
-    pole = np.where(n > 1e-6, pole / np.maximum(n, 1e-12), fallback / np.maximum(np.linalg.norm(fallback, axis=-1,
-                                                                                              keepdims=True), 1e-12))
-    knee = hip + dhat * a + rad * pole
-    return knee, ankle
-
-
 def clean_motion(motion: Motion, smooth: float = SMOOTH_SIGMA, foot_hold: bool = True) -> tuple[Motion, dict]:
     """The filtered motion whose feet on the floor keep their unfiltered placement (see the module
     docstring), and its report. ``smooth`` in frames, 0..5 (below 0.5: no filter); ``foot_hold``
@@ -152,8 +134,10 @@ def clean_motion(motion: Motion, smooth: float = SMOOTH_SIGMA, foot_hold: bool =
                 continue
             w = weight[held, None]
             goal = w * wp0[held, end] + (1 - w) * wp[held, end]
-            knee, ankle = _leg_ik(wp[held, up], goal, wp[held, mid], float(np.linalg.norm(off[mid])),
-                                  float(np.linalg.norm(off[end])))
+            # the knee stays on the side it bends to now; a straight leg stays straight
+            knee, ankle, _ = two_bone_ik(wp[held, up], goal, float(np.linalg.norm(off[mid])),
+                                         float(np.linalg.norm(off[end])), wp[held, mid] - wp[held, up],
+                                         min_gap=1e-4, max_stretch=1 - 1e-9)
             world[held, up] = rotation_between(world[held, up] @ off[mid], knee - wp[held, up]) @ world[held, up]
             mid_world = world[held, up] @ rot[held, mid]
             world[held, mid] = rotation_between(mid_world @ off[end], ankle - knee) @ mid_world

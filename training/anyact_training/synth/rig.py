@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from anyact_runtime.motion import skeleton as sk
+from anyact_runtime.motion.ik import two_bone_ik
 from anyact_runtime.motion.motion import Motion, forward_kinematics, local_rotations
 from anyact_runtime.motion.rotations import axis_rotation, yaw_matrix
 
@@ -230,19 +231,10 @@ def _two_bone(root: np.ndarray, target: np.ndarray, l1: float, l2: float, pole: 
     direction is -y and whose hinge is the rest x axis; the middle joint bends towards ``pole``
     (knees: hinge_sign +1, pole forward; elbows: -1, pole backwards). Out-of-reach targets get a
     straight limb pointing at them."""
-    d = target - root
-    dist = np.linalg.norm(d, axis=-1, keepdims=True)
-    dh = d / dist.clip(1e-9)
-    dc = dist.clip(abs(l1 - l2) + 1e-6, (l1 + l2) * (1 - 1e-7))
-    x = (l1 ** 2 - l2 ** 2 + dc ** 2) / (2 * dc)
-    r = np.sqrt(np.clip(l1 ** 2 - x ** 2, 0.0, None))
-    u = pole - (pole * dh).sum(-1, keepdims=True) * dh
-    n = np.linalg.norm(u, axis=-1, keepdims=True)
-    alt = np.cross(dh, np.array([1.0, 0.0, 0.0]))  # only for a pole along the limb
-    u = np.where(n > 1e-6, u / n.clip(1e-12), unit(alt))
-    mid = x * dh + r * u
-    d1 = mid / l1
-    d2 = unit(dc * dh - mid)
+    mid, end, u = two_bone_ik(root, target, l1, l2, pole)
+    dh = unit(target - root)
+    d1 = (mid - root) / l1
+    d2 = unit(end - mid)
     h = hinge_sign * unit(np.cross(u, dh))
     return _frame(h, -d1), _frame(h, -d2)
 
