@@ -1,10 +1,13 @@
-"""Re-anchoring clicked-keypoint tracks on BlazePose (anyact_runtime/vfe/anchor.py): the keyframe
+"""Re-anchoring clicked-keypoint tracks (anyact_runtime/vfe/anchor.py): the keyframe
 agreement gate (accepts a detector that finds the clicked character, swaps its sides when the
-clicks say so, refuses one that finds someone else or too little), the per-frame fusion (clicks
+clicks say so, refuses one that finds someone else or too little), BlazePose's per-frame fusion (clicks
 never change, a frame whose detection jumped away keeps the track, unreported joints keep the
-track, lost joints are recovered), and on the real human clip of ../shared the product path
-(extract_cue with frame-0 keypoints and reanchor=True) going from the drifting track to BlazePose's accuracy, while
-on a dog clip BlazePose is refused and the track is returned unchanged."""
+track, lost joints are recovered), the animal head's fill-in (only weak or lost tracked joints
+change) and its crop placed by the track, and on the real clips of ../shared the product path
+(extract_cue with frame-0 keypoints and reanchor=True): the human clip goes from the drifting
+track to BlazePose's accuracy; on a dog clip BlazePose is refused and the animal head fills in
+the weak parts of the track, lifting its PCK; on the swan both are refused and the track is
+returned unchanged."""
 from __future__ import annotations
 
 import json
@@ -80,6 +83,59 @@ def test_reanchor_replaces_drift_keeps_clicks_and_refuses_jumps():
         A.reanchor(track[:3], tmask, det, dmask, diag)
 
 
+def test_fill_low_confidence_replaces_only_weak_or_lost_joints():
+    f = 4
+    truth = person(f, seed=2)
+    track = truth + 40.0  # every tracked joint is off; only the confidence says which to trust
+    tmask = np.ones((f, J), bool)
+    tmask[2, 6] = False  # lost
+    conf = np.full((f, J), 0.95, np.float32)
+    conf[1, :3] = 0.5  # weak
+    conf[3, 4] = A.TRACK_TRUST  # exactly at the trust level: kept
+    conf[2, 6] = 0.0
+    det = truth.copy()
+    dmask = np.ones((f, J), bool)
+    dmask[1, 2] = False  # not reported: the weak track stays
+    keep = np.zeros((f, J), bool); keep[1, 0] = True  # a click, weak or not, never changes
+    joints, mask, st = A.fill_low_confidence(track, tmask, conf, det, dmask, keep)
+    changed = np.zeros((f, J), bool); changed[1, 1] = True; changed[2, 6] = True
+    np.testing.assert_allclose(joints[changed], truth[changed], atol=1e-4)
+    np.testing.assert_array_equal(joints[~changed], track[~changed].astype(np.float32))
+    assert mask.all() and st == {"entries_replaced": 1, "entries_recovered": 1, "frames": f}
+    j2, _, _ = A.fill_low_confidence(track, tmask, conf, det[:, A.SIDE_SWAP], dmask[:, A.SIDE_SWAP], keep, swapped=True)
+    np.testing.assert_allclose(j2, joints, atol=1e-4)  # swapped detections, swapped back
+    nothing = np.zeros((f, J), bool)
+    j3, m3, st3 = A.fill_low_confidence(track, tmask, conf, det, nothing)
+    assert st3["entries_recovered"] == st3["entries_replaced"] == 0 and (m3 == tmask).all()
+    with pytest.raises(ValueError, match="must match"):
+        A.fill_low_confidence(track, tmask, conf[:2], det, dmask)
+
+
+def test_track_box_covers_the_tracked_joints_with_a_floor_on_its_side():
+    from anyact_runtime.vfe.heads import CROP_MARGIN
+    joints = np.zeros((J, 2)); mask = np.zeros(J, bool)
+    joints[0], joints[1] = (100, 200), (140, 120)
+    mask[:2] = True
+    cx, cy, side = A.track_box(joints, mask, diag=50.0)  # extent 80 px beats 0.7 x 50
+    assert (cx, cy) == (120.0, 160.0) and side == pytest.approx(80 * CROP_MARGIN)
+    assert A.track_box(joints, mask, diag=400.0)[2] == pytest.approx(A.TRACK_CROP_MIN * 400 * CROP_MARGIN)
+    mask[1] = False
+    assert A.track_box(joints, mask, diag=400.0) is None  # one joint says nothing about the extent
+
+
+def test_agreement_levels_are_parameters():
+    clicks = person(3, seed=4)
+    cm = np.ones((3, J), bool)
+    diag = A.box_diagonal(clicks[0])
+    off = clicks + 0.15 * diag / np.sqrt(2)  # 0.15 diagonals from every click
+    assert not A.agreement(off, cm, clicks, cm, diag).accepted  # BlazePose's 0.1
+    assert A.agreement(off, cm, clicks, cm, diag, within=A.ANIMAL_AGREE_PCK, need=A.ANIMAL_MIN_AGREE).accepted
+    half = cm.copy(); half[:, 5:] = False
+    mixed = np.where(half[..., None], off, clicks + diag)  # 50% within 0.2, the rest far
+    assert A.agreement(mixed, cm, clicks, cm, diag, within=0.2, need=0.35).agree == pytest.approx(0.5)
+    assert not A.agreement(mixed, cm, clicks, cm, diag, within=0.2, need=0.6).accepted
+
+
 def test_reanchor_without_keypoints_is_an_error():
     from anyact_runtime.errors import AnyActError
     from anyact_runtime.vfe.router import extract_cue
@@ -106,7 +162,7 @@ def _pck(ref: dict, ann: list, joints: np.ndarray, mask: np.ndarray) -> float:
 
 
 @pytest.mark.slow
-def test_real_human_clip_reanchored_and_dog_clip_left_to_the_tracker():
+def test_real_human_clip_reanchored_on_blazepose_and_dog_clip_filled_by_the_animal_head():
     from anyact_runtime.vfe.router import extract_cue
     videos = SHARED / "data" / "videos"
     if not (videos / "tfjs_pose_squats.mp4").is_file():
@@ -121,8 +177,30 @@ def test_real_human_clip_reanchored_and_dog_clip_left_to_the_tracker():
     np.testing.assert_array_equal(cue.joints[0][plain.mask[0]], plain.joints[0][plain.mask[0]])  # the clicks
     ref, ann = _reference("dlclive_dog_clip.avi")
     kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
-    plain, _ = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True)
+    plain, i0 = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True)
     cue, info = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True, reanchor=True)
-    assert not info["reanchor"]["used"] and info["reanchor"]["reason"], info["reanchor"]
+    r = info["reanchor"]
+    assert r["used"] and r["detector"] == "animal" and r["refused"][0]["detector"] == "blazepose", r
+    from anyact_export.eval_vfe import score  # the reference set's swap-tolerant PCK, as make eval-vfe-real scores
+    later = {a["frame"] for a in ann[1:]}
+    before, after = score(ref, plain.joints, plain.mask, later)["pck"], score(ref, cue.joints, cue.mask, later)["pck"]
+    assert after >= 0.6 and after > before + 0.15, (before, after)  # make eval-vfe-real: 0.462 -> 0.773
+    same = cue.mask & plain.mask & (cue.joints == plain.joints).all(-1)
+    assert same.sum() > 0.3 * plain.mask.sum()  # the confident track is kept, not replaced wholesale
+    np.testing.assert_array_equal(cue.joints[0][plain.mask[0]], plain.joints[0][plain.mask[0]])  # the clicks
+
+
+@pytest.mark.slow
+def test_swan_both_detectors_refused_and_the_track_returned_unchanged():
+    from anyact_runtime.vfe.router import extract_cue
+    videos = SHARED / "data" / "videos"
+    if not (videos / "davis_blackswan.mp4").is_file():
+        pytest.skip(f"the shared clips are not at {videos}")
+    ref, ann = _reference("davis_blackswan.mp4")
+    kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
+    plain, _ = extract_cue(videos / "davis_blackswan.mp4", kp, max_seconds=None, allow_sparse=True)
+    cue, info = extract_cue(videos / "davis_blackswan.mp4", kp, max_seconds=None, allow_sparse=True, reanchor=True)
+    r = info["reanchor"]
+    assert not r["used"] and r["detector"] == "animal" and r["reason"] and r["refused"][0]["detector"] == "blazepose", r
     np.testing.assert_array_equal(cue.joints, plain.joints)
     np.testing.assert_array_equal(cue.mask, plain.mask)

@@ -21,9 +21,10 @@ Rows per clip:
 * ``track, keyframes every 1 s``: keyframes = the annotated frames on whole seconds
   (``round(k * fps)``), scored on the annotated frames between them (never on a keyframe);
   ``valid share``: the cue's mask over all frames and the joints the keyframes give;
-* ``track + BlazePose re-anchoring, frame-0 keypoints`` / ``..., keyframes every 1 s``:
+* ``track + re-anchoring, frame-0 keypoints`` / ``..., keyframes every 1 s``:
   ``extract_cue(video, keypoints, reanchor=True)``: the same tracks, re-anchored on BlazePose where it agrees
-  with the clicks (:mod:`anyact_runtime.vfe.anchor`; the note says whether it was used);
+  with the clicks, else filled in by the animal head where it does (:mod:`anyact_runtime.vfe.anchor`; the
+  note says which was used, and why the others were refused); the 1-s row's valid share as above;
 * ``human head`` / ``animal head``: the synthetic-trained heads (``models/vfe/{human,animal}.onnx``)
   on every frame (:func:`~anyact_runtime.vfe.heads.detect_clip`);
 * ``blazepose (first box from frame-0 keypoints)``: :class:`~anyact_runtime.vfe.blazepose.BlazePoseHead`,
@@ -136,7 +137,13 @@ def run_product(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.nda
     t0 = time.perf_counter()
     cue, info = extract_cue(video, _keyframes(clip_ref, frames), max_seconds=None, allow_sparse=True, reanchor=True)
     r = info.get("reanchor") or {}
-    how = "re-anchored on BlazePose" if r.get("used") else f"not re-anchored ({r.get('reason', 'no report')})"
+    names = {"blazepose": "BlazePose", "animal": "the animal head"}
+    tried = "; ".join(f"{names.get(x['detector'], x['detector'])}: {x['reason']}" for x in r.get("refused", []))
+    if r.get("used"):
+        how = f"re-anchored on {names.get(r['detector'], r['detector'])}" + (f" (refused before it: {tried})" if tried else "")
+    else:
+        last = f"{names.get(r.get('detector'), '?')}: {r.get('reason', 'no report')}"
+        how = f"not re-anchored ({tried + '; ' if tried else ''}{last})"
     return cue.joints, cue.mask, time.perf_counter() - t0, how
 
 
@@ -210,8 +217,10 @@ def evaluate(shared: Path, ref: dict, clips=None, log=print) -> dict:
                                               "keyframes": keys, "valid_share": round(valid, 3)}
         for label, frames in (("frame-0 keypoints", [first]), ("keyframes every 1 s", keys)):
             j, m, s, how = run_product(video, c, frames)
-            rows[f"track + BlazePose re-anchoring, {label}"] = {**score(c, j, m, set(ann_frames) - set(frames)),
-                                                               "seconds": round(s, 1), "picked": how}
+            row = {**score(c, j, m, set(ann_frames) - set(frames)), "seconds": round(s, 1), "picked": how}
+            if frames == keys:
+                row.update(keyframes=keys, valid_share=round(float(m[:, [_IDX[n] for n in given]].mean()), 3))
+            rows[f"track + re-anchoring, {label}"] = row
         for kind in ("human", "animal"):
             j, m, s = run_head(video, KeypointHead(kind))
             rows[f"{kind} head"] = {**score(c, j, m), "seconds": round(s, 1)}

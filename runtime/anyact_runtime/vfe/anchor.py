@@ -21,9 +21,27 @@ detector re-anchor the tracks, but only where it is finding *the clicked charact
    and the detector's joint centres sit a few pixels from ours). Joints the detector does not
    report keep the track. Clicked points on the keyframes are never changed.
 
-:func:`reanchor` is the numpy core (known-answer tests); :func:`reanchor_with_blazepose` runs it on a
-clip for :func:`~anyact_runtime.vfe.router.extract_cue` (``reanchor=True``; off by default because
-the pass over every frame roughly triples extraction time on a person).
+**The animal head** (session 7) is the second detector, tried when BlazePose is refused. It is
+less accurate than the tracker where the tracker holds (PCK@0.1 about 0.57 on the carpet dog
+against the track's 0.86 with a keyframe every second), so it only fills in where the track is
+weak, never over a confident track:
+
+1. **At the keyframes** it runs on the square crop around the clicked points and must agree
+   with them more loosely than BlazePose: within :data:`ANIMAL_AGREE_PCK` of the clicked diagonal
+   for at least :data:`ANIMAL_MIN_AGREE` of at least :data:`MIN_CHECKS` comparisons (the two
+   dogs of the reference set pass with 0.4-0.68, the swan, the cockatoo and the person fail
+   with 0-0.25; these levels were chosen on those clips, the only real footage here).
+2. **Over the clip** its crop is placed by the track (:func:`track_box`: the tracked joints' box,
+   at least :data:`TRACK_CROP_MIN` of the clicked diagonal, enlarged by the heads' crop margin), so
+   it looks where the clicked character is. A detection replaces a tracked joint only where the
+   track's own confidence is under :data:`TRACK_TRUST` or the joint was lost
+   (:func:`fill_low_confidence`); the tracker's confident joints and the clicks are kept.
+
+:func:`reanchor` and :func:`fill_low_confidence` are the numpy cores (known-answer tests);
+:func:`reanchor_clip` runs them on a clip for :func:`~anyact_runtime.vfe.router.extract_cue`
+(``reanchor=True``: BlazePose if it agrees with the clicks, else the animal head if it does, else
+the track unchanged; off by default because the pass over every frame costs time: on a person it
+roughly triples extraction).
 """
 from __future__ import annotations
 
@@ -34,8 +52,9 @@ import numpy as np
 from ..motion.skeleton import CUE_JOINT_NAMES
 
 __all__ = ["AGREE_PCK", "MIN_AGREE", "MIN_CHECKS", "FRAME_GATE", "REPLACE_BEYOND", "MAX_CHECK_KEYFRAMES", "MIN_DIAG_PX",
-           "SIDE_SWAP",
-           "Agreement", "SeededHead", "box_diagonal", "agreement", "reanchor", "reanchor_with_blazepose"]
+           "SIDE_SWAP", "ANIMAL_AGREE_PCK", "ANIMAL_MIN_AGREE", "TRACK_TRUST", "TRACK_CROP_MIN",
+           "Agreement", "SeededHead", "box_diagonal", "agreement", "reanchor", "fill_low_confidence", "track_box",
+           "reanchor_with_blazepose", "reanchor_with_animal_head", "reanchor_clip"]
 
 AGREE_PCK = 0.1          # a detection agrees with a click within 0.1 of the clicked box diagonal
 MIN_AGREE = 0.6          # share of the keyframe comparisons that must agree
@@ -47,6 +66,10 @@ MAX_CHECK_KEYFRAMES = 5  # keyframes the detector is checked on
 # 428x240 test render (diagonal 129 px) BlazePose passes the keyframe check yet its joints are a
 # median 5.1 px off over the clip, against 0.35 px for the tracker (tests/test_cue_cli.py's clip).
 MIN_DIAG_PX = 200.0
+ANIMAL_AGREE_PCK = 0.2   # the animal head agrees with a click within 0.2 of the clicked diagonal ...
+ANIMAL_MIN_AGREE = 0.35  # ... for this share of the keyframe comparisons
+TRACK_TRUST = 0.7        # tracked joints at or above this confidence are never replaced by the animal head
+TRACK_CROP_MIN = 0.7     # the animal head's crop spans at least this share of the clicked diagonal (before the margin)
 # cue joint index -> the index of the same joint on the other side
 SIDE_SWAP = np.array([CUE_JOINT_NAMES.index(n.replace("l_", "R_").replace("r_", "l_").replace("R_", "r_"))
                       for n in CUE_JOINT_NAMES])
@@ -73,8 +96,10 @@ def box_diagonal(points) -> float:
 
 
 def agreement(det_joints: np.ndarray, det_mask: np.ndarray, clicked_joints: np.ndarray,
-              clicked_mask: np.ndarray, diag: float) -> Agreement:
-    """Compare detections with the clicks at K keyframes: all arrays (K, 10[, 2]) in cue order."""
+              clicked_mask: np.ndarray, diag: float, within: float = AGREE_PCK,
+              need: float = MIN_AGREE) -> Agreement:
+    """Compare detections with the clicks at K keyframes: all arrays (K, 10[, 2]) in cue order. A
+    detection agrees within ``within`` of ``diag``; ``need``: the share that must agree."""
     det_joints, clicked_joints = np.asarray(det_joints, float), np.asarray(clicked_joints, float)
     det_mask, clicked_mask = np.asarray(det_mask, bool), np.asarray(clicked_mask, bool)
     if not diag > 0:
@@ -85,7 +110,7 @@ def agreement(det_joints: np.ndarray, det_mask: np.ndarray, clicked_joints: np.n
         dm = det_mask[:, SIDE_SWAP] if swapped else det_mask
         both = dm & clicked_mask
         n = int(both.sum())
-        hits = int((np.hypot(*(dj - clicked_joints).transpose(2, 0, 1)) <= AGREE_PCK * diag)[both].sum())
+        hits = int((np.hypot(*(dj - clicked_joints).transpose(2, 0, 1)) <= within * diag)[both].sum())
         share = hits / n if n else 0.0
         if best is None or share > best[0]:
             best = (share, swapped, n)
@@ -93,9 +118,9 @@ def agreement(det_joints: np.ndarray, det_mask: np.ndarray, clicked_joints: np.n
     if n < MIN_CHECKS:
         return Agreement(False, swapped, share, n, f"the detector reported {n} of the clicked joints "
                                                    f"(at least {MIN_CHECKS} needed)")
-    if share < MIN_AGREE:
+    if share < need:
         return Agreement(False, swapped, share, n, f"the detector agreed with {share:.0%} of the clicks "
-                                                   f"({MIN_AGREE:.0%} needed): it is not finding this character")
+                                                   f"({need:.0%} needed): it is not finding this character")
     return Agreement(True, swapped, share, n, "agrees with the clicks")
 
 
@@ -133,6 +158,53 @@ def _clicked_arrays(kf) -> tuple[np.ndarray, np.ndarray]:
         if n in kf.points:
             joints[j], mask[j] = kf.points[n], True
     return joints, mask
+
+
+def _click_mask(keyframes, shape, first: int, stop: int, stride: int) -> np.ndarray:
+    """(F, 10) bool: the clicked entries of the cue frames (cue frame i = video frame first + i * stride)."""
+    keep = np.zeros(shape, bool)
+    for k in keyframes:
+        if first <= k.frame < stop and (k.frame - first) % stride == 0:
+            i = (k.frame - first) // stride
+            if i < len(keep):
+                keep[i] = _clicked_arrays(k)[1]
+    return keep
+
+
+def fill_low_confidence(track_joints: np.ndarray, track_mask: np.ndarray, track_conf: np.ndarray,
+                        det_joints: np.ndarray, det_mask: np.ndarray, keep: np.ndarray | None = None,
+                        swapped: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Fill a track (F, 10, 2) / (F, 10) with detections of the same frames where the track's
+    confidence (F, 10) is under :data:`TRACK_TRUST` or the joint is lost; ``keep`` (F, 10) bool
+    entries (the clicks) never change. Returns joints, mask and counts."""
+    tj, tm = np.asarray(track_joints, np.float32), np.asarray(track_mask, bool)
+    tc = np.asarray(track_conf, np.float32)
+    dj, dm = np.asarray(det_joints, np.float32), np.asarray(det_mask, bool)
+    if tj.shape != dj.shape or tm.shape != dm.shape or tc.shape != tm.shape or tj.shape[:2] != tm.shape:
+        raise ValueError(f"track {tj.shape}/{tm.shape}/{tc.shape} and detections {dj.shape}/{dm.shape} must match")
+    if swapped:
+        dj, dm = dj[:, SIDE_SWAP], dm[:, SIDE_SWAP]
+    keep = np.zeros_like(tm) if keep is None else np.asarray(keep, bool)
+    use = dm & ~keep & (~tm | (tc < TRACK_TRUST))
+    joints = np.where(use[..., None], dj, tj)
+    mask = tm | use
+    joints = np.where(mask[..., None], joints, 0.0).astype(np.float32)
+    return joints, mask, {"entries_replaced": int((use & tm).sum()), "entries_recovered": int((use & ~tm).sum()),
+                          "frames": len(tj)}
+
+
+def track_box(joints: np.ndarray, mask: np.ndarray, diag: float) -> tuple[float, float, float] | None:
+    """The square crop ``(cx, cy, side)`` around one frame's tracked joints (10, 2) / (10,): their
+    box, its side at least :data:`TRACK_CROP_MIN` ``* diag``, enlarged by the heads' crop margin.
+    None with fewer than 2 tracked joints (nothing says where the character is)."""
+    from .heads import CROP_MARGIN
+    p = np.asarray(joints, np.float64)[np.asarray(mask, bool)]
+    if len(p) < 2:
+        return None
+    lo, hi = p.min(0), p.max(0)
+    side = max(float((hi - lo).max()), TRACK_CROP_MIN * diag, 16.0) * CROP_MARGIN
+    c = (lo + hi) / 2
+    return float(c[0]), float(c[1]), side
 
 
 class SeededHead:
@@ -188,13 +260,82 @@ def reanchor_with_blazepose(video, cue, keyframes, info, first: int, stop: int, 
         dj, dm, _ = detect_clip(seeded, (fr for _, fr in iter_frames(video, stride, info=info, start=first, stop=stop,
                                                                       max_seconds=None)), cue.fps, progress=tick)
     n = min(len(dj), len(cue.joints))
-    keep = np.zeros(cue.mask.shape, bool)
-    for k in keyframes:
-        if first <= k.frame < stop and (k.frame - first) % stride == 0:
-            i = (k.frame - first) // stride
-            if i < len(keep):
-                keep[i] = _clicked_arrays(k)[1]
+    keep = _click_mask(keyframes, cue.mask.shape, first, stop, stride)
     joints, mask = cue.joints.copy(), cue.mask.copy()
     joints[:n], mask[:n], stats = reanchor(cue.joints[:n], cue.mask[:n], dj[:n], dm[:n], diag, keep[:n], ag.swapped)
     report.update(stats)
     return Cue(joints=joints, mask=mask, fps=cue.fps, size=cue.size), report
+
+
+def reanchor_with_animal_head(video, cue, conf, keyframes, info, first: int, stop: int, stride: int,
+                              model_dir=None, progress=None):
+    """Fill the weak parts of a tracked cue (``conf``: the tracker's (F, 10) confidence) with the
+    animal head, if it agrees with the clicks (module docstring). Returns ``(cue, report)``."""
+    from ..cue.cue import Cue
+    from ..cue.keypoint_sets import to_cue
+    from ..progress import QUIET
+    from .heads import THRESHOLD, HeadError, KeypointHead
+    from .video import iter_frames
+
+    try:
+        head = KeypointHead("animal", model_dir)
+    except HeadError as e:
+        return cue, {"detector": "animal", "used": False, "reason": str(e)}
+    kfs = [k for k in keyframes if first <= k.frame < stop][:MAX_CHECK_KEYFRAMES]
+    if not kfs:
+        return cue, {"detector": "animal", "used": False, "reason": "no keyframe in the stretch"}
+    diag = float(np.median([box_diagonal(list(k.points.values())) for k in kfs]))
+    by_frame = {k.frame: k for k in kfs}
+    det_j, det_m, cl_j, cl_m = [], [], [], []
+    for f, frame in iter_frames(video, frames=sorted(by_frame), info=info, max_seconds=None):
+        cj, cm = _clicked_arrays(by_frame[f])
+        box = track_box(cj, cm, diag)
+        if box is None:
+            continue
+        p, c = head.detect_in(frame, box)
+        jp, jc = to_cue(p[None], c[None], "animal", THRESHOLD)
+        det_j.append(jp[0]); det_m.append(jc[0] >= THRESHOLD)
+        cl_j.append(cj); cl_m.append(cm)
+    if not det_j:
+        return cue, {"detector": "animal", "used": False, "reason": "no keyframe has 2 clicked joints to place a crop"}
+    ag = agreement(np.stack(det_j), np.stack(det_m), np.stack(cl_j), np.stack(cl_m), diag,
+                   within=ANIMAL_AGREE_PCK, need=ANIMAL_MIN_AGREE)
+    report = {"detector": "animal", "used": ag.accepted, **ag.to_dict(), "diag_px": round(diag, 1)}
+    if not ag.accepted:
+        return cue, report
+    n = len(cue.joints)
+    dj = np.zeros((n, len(CUE_JOINT_NAMES), 2), np.float32)
+    dm = np.zeros((n, len(CUE_JOINT_NAMES)), bool)
+    keep = _click_mask(keyframes, cue.mask.shape, first, stop, stride)
+    # the head runs only on frames with a joint it may fill (the result is the same as running it everywhere)
+    weak = ((~cue.mask | (np.asarray(conf) < TRACK_TRUST)) & ~keep).any(1)
+    want = [first + i * stride for i in np.flatnonzero(weak)]
+    with (progress or QUIET).stage("re-anchoring on the animal head", len(want)) as tick:
+        for f, frame in iter_frames(video, frames=want, info=info, max_seconds=None):
+            i = (f - first) // stride
+            box = track_box(cue.joints[i], cue.mask[i], diag)
+            if box is not None:
+                p, c = head.detect_in(frame, box)
+                jp, jc = to_cue(p[None], c[None], "animal", THRESHOLD)
+                dj[i], dm[i] = jp[0], jc[0] >= THRESHOLD
+            tick(1)
+    joints, mask, stats = fill_low_confidence(cue.joints, cue.mask, conf, dj, dm, keep, ag.swapped)
+    report.update(stats, frames_detected=len(want))
+    return Cue(joints=joints, mask=mask, fps=cue.fps, size=cue.size), report
+
+
+def reanchor_clip(video, cue, conf, keyframes, info, first: int, stop: int, stride: int, model_dir=None, progress=None):
+    """``extract_cue(..., reanchor=True)``: BlazePose where it agrees with the clicks, else the
+    animal head where it does, else the track unchanged. Returns ``(cue, report)``; ``report`` is
+    the detector used (or the last one tried), with the refusals of the ones before it under
+    ``"refused"``."""
+    refused = []
+    out, report = reanchor_with_blazepose(video, cue, keyframes, info, first, stop, stride,
+                                          model_dir=model_dir, progress=progress)
+    if not report["used"]:
+        refused.append({k: report[k] for k in ("detector", "reason")})
+        out, report = reanchor_with_animal_head(video, cue, conf, keyframes, info, first, stop, stride,
+                                                model_dir=model_dir, progress=progress)
+    if refused:
+        report["refused"] = refused
+    return out, report

@@ -108,6 +108,11 @@ class KeypointHead:
         pts, conf = decode_heatmaps(self.heatmaps(crop[None])[0], self.stride)
         return pts @ back[:, :2].T + back[:, 2], conf
 
+    def detect_in(self, frame_bgr: np.ndarray, box: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """One pass on the square crop ``box = (cx, cy, side)`` of a BGR frame, placed by the caller
+        (e.g. by a track, :mod:`.anchor`) -> (K, 2) keypoints in frame pixels and (K,) confidences."""
+        return self._pass(cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB), box)
+
     def detect(self, frame_bgr: np.ndarray, threshold: float = THRESHOLD,
                box: tuple[float, float, float] | None = None) -> tuple[np.ndarray, np.ndarray, tuple | None]:
         """One BGR frame -> (K, 2) keypoints in frame pixels, (K,) confidences, and the crop

@@ -193,7 +193,8 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
     ``start`` / ``end``: the stretch in seconds (:func:`frame_range`). ``info["report"]`` is
     :func:`cue_report`; under :data:`MIN_VALID_SHARE` valid, :class:`SparseCueError` unless
     ``allow_sparse``. ``reanchor=True``: with keypoints, let BlazePose re-anchor the tracks where it
-    agrees with the clicks (:mod:`.anchor`; ``info["reanchor"]`` says whether it was used and why).
+    agrees with the clicks, else let the animal head fill the weak parts of the tracks where it
+    agrees with them (:mod:`.anchor`; ``info["reanchor"]`` says which was used and why).
     Off by default: on a person it runs BlazePose on every frame, which roughly triples extraction
     time (``make bench``: 10 s clip, 2.35 -> 7.1 s)."""
     from ..progress import QUIET
@@ -221,9 +222,9 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
         if stats.root_estimated is not None:
             res["root_estimated_share"] = round(float(stats.root_estimated.mean()), 3)
         if reanchor:
-            from .anchor import reanchor_with_blazepose
-            cue, res["reanchor"] = reanchor_with_blazepose(video, cue, kfs, info, first, stop, stride,
-                                                           model_dir=model_dir, progress=progress)
+            from .anchor import reanchor_clip
+            cue, res["reanchor"] = reanchor_clip(video, cue, stats.confidence, kfs, info, first, stop, stride,
+                                                 model_dir=model_dir, progress=progress)
     else:
         from .heads import detect_clip
         heads = _heads(model_dir, None if path == "auto" else (path,))  # a forced head loads alone

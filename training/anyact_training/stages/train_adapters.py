@@ -76,8 +76,28 @@ class ConditionSet(TokenSet):
         self.pool = np.asarray(keep, np.int64)
         return len(keep)
 
+    def weight_source(self, source: str, share: float) -> int:
+        """Draw ``share`` of every random batch from the original (not augmented) takes of
+        ``source`` (e.g. ``bandai``: the motion `make eval` tests), the rest from the whole pool
+        as before. Returns the number of such takes."""
+        if not 0.0 <= share <= 1.0:
+            raise TrainingError(f"--source-share {share}: must be within [0, 1]")
+        self.weighted = np.asarray([i for i in self.pool if self.sources[i] == source and "#aug" not in self.names[i]],
+                                   np.int64)
+        if share > 0 and not len(self.weighted):
+            raise TrainingError(f"--source-share: no original take of source {source!r} in the pool")
+        self.weighted_share = share
+        return len(self.weighted)
+
+    def _draw(self, rng, size: int) -> np.ndarray:
+        share = getattr(self, "weighted_share", 0.0)
+        n = int(round(share * size))
+        if n == 0:
+            return rng.choice(self.pool, size=size)
+        return np.concatenate([rng.choice(self.weighted, size=n), rng.choice(self.pool, size=size - n)])
+
     def cond_batch(self, rng, size: int, max_tokens: int, pad_id: int, takes=None):
-        takes = rng.choice(self.pool, size=size) if takes is None else np.asarray(takes)
+        takes = self._draw(rng, size) if takes is None else np.asarray(takes)
         lens = np.minimum(self.lengths[takes], max_tokens)
         n = int(lens.max())
         tok = np.full((len(takes), n), pad_id, np.int64)
@@ -151,6 +171,9 @@ def main(argv=None) -> int:
                     help="leave-content-out (make eval-ood part ii): train on no take of this Bandai content "
                          "group (e.g. wave) and on no augmented copy; validation is unchanged; 'none': "
                          "drop only the augmented copies (the matched control)")
+    ap.add_argument("--source-share", type=float, default=0.0,
+                    help="share of every batch drawn from the original takes of --source (0: uniform over the pool)")
+    ap.add_argument("--source", default="bandai", help="the source --source-share weights")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -164,6 +187,9 @@ def main(argv=None) -> int:
     if args.exclude_content:
         content = None if args.exclude_content == "none" else args.exclude_content
         print(f"leave-content-out {args.exclude_content!r}: {train.exclude_content(content)} train takes", flush=True)
+    if args.source_share > 0:
+        n = train.weight_source(args.source, args.source_share)
+        print(f"{args.source_share:.0%} of every batch from the {n} original {args.source} takes", flush=True)
     bundle = AdapterBundle(base, args.stage, args.ablation)
     if args.init_cue and not (out / "last.pt").exists():
         warm_start(bundle, base, args.init_cue, args.stage)
