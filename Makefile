@@ -206,10 +206,15 @@ eval-vfe: $(VENV)/.full
 # blazepose: npm pack @mediapipe/pose -> tf2onnx --tflite -> models/vfe/blazepose.onnx + .json. The
 # converter needs tensorflow-cpu + tf2onnx (+ ai-edge-litert for the parity check), the [blazepose]
 # extra; they live in their own environment $(TFENV) so the project's .venv never holds tensorflow.
-.PHONY: eval-vfe-real blazepose
+.PHONY: eval-vfe-real eval-real-motion blazepose
 TFENV ?= build/tfenv
 eval-vfe-real: $(VENV)/.runtime
 	$(PY) -m anyact_export.eval_vfe --shared $(SHARED) --out results/vfe_real.md
+
+# eval-real-motion: the whole product on the real clips (frame-0 keypoints, keyframes every 1 s;
+# re-anchoring on), the generated motions scored against the by-eye reference -> results/real_motion.md
+eval-real-motion: $(VENV)/.runtime
+	$(PY) -m anyact_export.eval_real_motion --shared $(SHARED) --seeds 3 --out results/real_motion.md --json results/real_motion.json
 
 $(TFENV)/.ok:
 	test -x $(TFENV)/bin/python || $(PYTHON) -m venv $(TFENV)

@@ -162,6 +162,7 @@ def _pck(ref: dict, ann: list, joints: np.ndarray, mask: np.ndarray) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.torch  # scores with anyact_export.eval_vfe
 def test_real_human_clip_reanchored_on_blazepose_and_dog_clip_filled_by_the_animal_head():
     from anyact_runtime.vfe.router import extract_cue
     videos = SHARED / "data" / "videos"

@@ -188,7 +188,8 @@ def _stretch_args(p) -> None:
                    help="with --video: go on even if less than 60%% of the extracted cue is valid")
     p.add_argument("--reanchor", action="store_true",
                    help="with --video and --keypoints: let BlazePose re-anchor the tracks where it agrees with the "
-                        "clicks (a person: far more accurate, about 3x the extraction time)")
+                        "clicks (a person: far more accurate, about 3x the extraction time), else let the animal "
+                        "head fill in the tracks' weak parts where it agrees (a dog: about 2.4x the time)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -409,8 +409,9 @@ def generate(text: str | bytes | None = None, seconds: float | None = None, seed
     ``start`` / ``end`` (seconds, with ``video``) pick a stretch of the clip. If less than 60 % of
     the extracted cue is valid, :class:`~anyact_runtime.vfe.router.SparseCueError` names the frames where
     a keyframe would help; ``allow_sparse=True`` goes on anyway. ``reanchor=True`` (with keypoints):
-    BlazePose re-anchors the tracks where it agrees with the clicks (:mod:`~anyact_runtime.vfe.anchor`;
-    ``info["reanchor"]``); off by default (it costs a BlazePose pass over the clip). A cue (or video stretch) longer
+    BlazePose re-anchors the tracks where it agrees with the clicks, else the animal head fills in
+    their weak parts where it does (:mod:`~anyact_runtime.vfe.anchor`; ``info["reanchor"]``); off by
+    default (it costs a detector pass over the clip). A cue (or video stretch) longer
     than 10 s, up to 60 s, is generated in overlapping windows (:mod:`.windows`;
     ``info["windows"]`` holds them and the seam frames); text-only ``seconds`` stay <= 10.
 

@@ -36,7 +36,7 @@ OPTION_DOC = {
     "candidates": "integer in [1, 16] (cue or video jobs): best-of-K against the cue (default 1)",
     "cleanup": "number in [0, 5]: clean-up filter sigma in frames (default 0.75; 0: off)",
     "reanchor": "true/false (video jobs with keypoints): re-anchor the tracks on BlazePose where it agrees with "
-                "the clicks (default false)",
+                "the clicks, else fill their weak parts from the animal head where it agrees (default false)",
     "allow_sparse": "true/false (video jobs): go on when less than 60% of the extracted cue is valid (default false)",
 }
 
