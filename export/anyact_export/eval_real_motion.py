@@ -26,6 +26,7 @@ on the swap-tolerant clips (dogs, birds: a viewer cannot tell the sides apart) t
 from the same by-eye annotations as the clicks, so they are consistent, not necessarily right.
 
     python -m anyact_export.eval_real_motion [--shared ../shared] [--seeds 3] [--out results/real_motion.md]
+        [--graph DIR --label NAME]    # a candidate cue graph's folder instead of models/condition
 """
 from __future__ import annotations
 
@@ -70,13 +71,19 @@ def _stats(xs) -> dict:
 
 
 def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: float = 10.0, clips=None,
-             log=print) -> dict:
+             log=print, graph: Path | None = None) -> dict:
+    """Every clip of the reference set found under ``shared`` (or those in ``clips``); ``graph``: a
+    cue graph's folder to generate with instead of the shipped ``models/condition``."""
     from anyact_runtime.cue.cue import resample_cue
-    from anyact_runtime.generation.generator import generate
+    from anyact_runtime.generation.generator import default_generator, generate
     from anyact_runtime.geometry.metrics import jd_min, jitter
     from anyact_runtime.motion.features import FPS
     from anyact_runtime.vfe.router import extract_cue
 
+    if graph is not None:
+        if not (Path(graph) / "mask_transformer_cue.onnx").is_file():
+            raise SystemExit(f"--graph {graph}: no mask_transformer_cue.onnx in it")
+        default_generator(reload=True, cue_model_dir=graph)
     ref = load_reference(REFERENCE)
     out = {}
     for clip, c in ref["clips"].items():
@@ -133,9 +140,9 @@ def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: f
     return out
 
 
-def markdown(res: dict, seeds: int, prompt: str, command: str) -> str:
+def markdown(res: dict, seeds: int, prompt: str, command: str, label: str = "shipped graphs") -> str:
     from .eval_vfe import provenance
-    lines = ["# The whole product on real footage, against the by-eye reference", "",
+    lines = [f"# The whole product on real footage, against the by-eye reference ({label})", "",
              f"Command: `{command}` (`export/anyact_export/eval_real_motion.py`; what each row is, in its docstring). "
              f"Prompt {prompt!r} for every row, {seeds} seeds, the motion as long as the cue (at most 10 s of each clip). "
              "JD-Min to the reference: the generated motion against the annotated joints of the clip (2 Hz, "
@@ -176,16 +183,20 @@ def main(argv=None) -> int:
     ap.add_argument("--clip", action="append", default=None, help="only these clips (file names)")
     ap.add_argument("--out", default="results/real_motion.md")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--graph", type=Path, default=None, help="a cue graph's folder (default: models/condition)")
+    ap.add_argument("--label", default=None, help="what --graph is, for the title")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         raise SystemExit("--seeds must be at least 1")
-    res = evaluate(Path(args.shared), args.seeds, args.prompt, args.max_seconds, args.clip)
+    res = evaluate(Path(args.shared), args.seeds, args.prompt, args.max_seconds, args.clip, graph=args.graph)
     if not res:
         raise SystemExit(f"no reference clip under {Path(args.shared) / 'data' / 'videos'}")
-    cmd = "make eval-real-motion" if args.prompt == NEUTRAL and args.seeds == 3 else \
-        f"python -m anyact_export.eval_real_motion --seeds {args.seeds} --prompt {args.prompt!r}"
+    cmd = "make eval-real-motion" if args.prompt == NEUTRAL and args.seeds == 3 and args.graph is None else \
+        f"python -m anyact_export.eval_real_motion --seeds {args.seeds} --prompt {args.prompt!r}" + \
+        (f" --graph {args.graph}" if args.graph else "")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(markdown(res, args.seeds, args.prompt, cmd))
+    label = args.label or (f"cue graph {args.graph}" if args.graph else "shipped graphs")
+    Path(args.out).write_text(markdown(res, args.seeds, args.prompt, cmd, label))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
     print(f"wrote {args.out}")

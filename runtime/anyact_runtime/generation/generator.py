@@ -373,12 +373,13 @@ class BaseGenerator:
 _default: BaseGenerator | None = None
 
 
-def default_generator(reload: bool = False) -> BaseGenerator:
+def default_generator(reload: bool = False, cue_model_dir: str | Path | None = None) -> BaseGenerator:
     """The process-wide generator (created on first use); ``reload=True`` drops the cached one and
-    builds it again, e.g. after the cue adapter's graph appeared in the models folder."""
+    builds it again, e.g. after the cue adapter's graph appeared in the models folder, or, with
+    ``cue_model_dir``, on another cue graph's folder (an evaluation of a candidate graph)."""
     global _default
     if _default is None or reload:
-        _default = BaseGenerator()
+        _default = BaseGenerator(cue_model_dir=cue_model_dir)
     return _default
 
 

@@ -307,6 +307,8 @@ def reanchor_with_animal_head(video, cue, conf, keyframes, info, first: int, sto
     dj = np.zeros((n, len(CUE_JOINT_NAMES), 2), np.float32)
     dm = np.zeros((n, len(CUE_JOINT_NAMES)), bool)
     keep = _click_mask(keyframes, cue.mask.shape, first, stop, stride)
+    if conf is None:  # a tracker without confidences: only lost joints are filled
+        conf = cue.mask.astype(np.float32)
     # the head runs only on frames with a joint it may fill (the result is the same as running it everywhere)
     weak = ((~cue.mask | (np.asarray(conf) < TRACK_TRUST)) & ~keep).any(1)
     want = [first + i * stride for i in np.flatnonzero(weak)]
