@@ -27,6 +27,7 @@ from the same by-eye annotations as the clicks, so they are consistent, not nece
 
     python -m anyact_export.eval_real_motion [--shared ../shared] [--seeds 3] [--out results/real_motion.md]
         [--graph DIR --label NAME]    # a candidate cue graph's folder instead of models/condition
+        [--cue-scale S]               # the cue guidance scale of the cue rows (the runtime's default 2)
 """
 from __future__ import annotations
 
@@ -71,9 +72,11 @@ def _stats(xs) -> dict:
 
 
 def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: float = 10.0, clips=None,
-             log=print, graph: Path | None = None) -> dict:
+             log=print, graph: Path | None = None, cue_scale: float | None = None) -> dict:
     """Every clip of the reference set found under ``shared`` (or those in ``clips``); ``graph``: a
-    cue graph's folder to generate with instead of the shipped ``models/condition``."""
+    cue graph's folder to generate with instead of the shipped ``models/condition``; ``cue_scale``:
+    the cue rows' guidance scale (None: the runtime's default)."""
+    scale = {} if cue_scale is None else {"cue_scale": float(cue_scale)}
     from anyact_runtime.cue.cue import resample_cue
     from anyact_runtime.generation.generator import default_generator, generate
     from anyact_runtime.geometry.metrics import jd_min, jitter
@@ -107,8 +110,8 @@ def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: f
             n_ref = None
             for seed in range(seeds):
                 motions = {
-                    "cue, learned": generate(text=prompt, cue=cue, seed=seed, refine=0, cleanup=0),
-                    "cue, product": generate(text=prompt, cue=cue, seed=seed),
+                    "cue, learned": generate(text=prompt, cue=cue, seed=seed, refine=0, cleanup=0, **scale),
+                    "cue, product": generate(text=prompt, cue=cue, seed=seed, **scale),
                 }
                 f = motions["cue, learned"].num_frames
                 motions["text-only"] = generate(text=prompt, seconds=f / FPS, seed=seed, cleanup=0)
@@ -185,17 +188,21 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     ap.add_argument("--graph", type=Path, default=None, help="a cue graph's folder (default: models/condition)")
     ap.add_argument("--label", default=None, help="what --graph is, for the title")
+    ap.add_argument("--cue-scale", type=float, default=None, help="cue guidance scale of the cue rows (default: the runtime's)")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         raise SystemExit("--seeds must be at least 1")
-    res = evaluate(Path(args.shared), args.seeds, args.prompt, args.max_seconds, args.clip, graph=args.graph)
+    res = evaluate(Path(args.shared), args.seeds, args.prompt, args.max_seconds, args.clip, graph=args.graph,
+                   cue_scale=args.cue_scale)
     if not res:
         raise SystemExit(f"no reference clip under {Path(args.shared) / 'data' / 'videos'}")
-    cmd = "make eval-real-motion" if args.prompt == NEUTRAL and args.seeds == 3 and args.graph is None else \
+    plain = args.prompt == NEUTRAL and args.seeds == 3 and args.graph is None and args.cue_scale is None
+    cmd = "make eval-real-motion" if plain else \
         f"python -m anyact_export.eval_real_motion --seeds {args.seeds} --prompt {args.prompt!r}" + \
-        (f" --graph {args.graph}" if args.graph else "")
+        (f" --graph {args.graph}" if args.graph else "") + (f" --cue-scale {args.cue_scale:g}" if args.cue_scale else "")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    label = args.label or (f"cue graph {args.graph}" if args.graph else "shipped graphs")
+    label = args.label or (f"cue graph {args.graph}" if args.graph else "shipped graphs") + \
+        (f", cue scale {args.cue_scale:g}" if args.cue_scale is not None else "")
     Path(args.out).write_text(markdown(res, args.seeds, args.prompt, cmd, label))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
