@@ -38,7 +38,7 @@ def calibration(shared: Path, clips=None) -> dict:
         ann = [a for a in c["annotated"] if a["points"]]
         out[clip] = {}
         for label, frames in (("frame-0 keypoints", [ann[0]["frame"]]), ("keyframes every 1 s", whole_second_frames(c))):
-            cue, stats = track_keypoints(video, _keyframes(c, frames)["keyframes"], max_seconds=None, return_stats=True)
+            cue, stats = track_keypoints(video, _keyframes(c, frames), max_seconds=None, return_stats=True)
             conf, hits = [], []
             for a in ann:
                 f = a["frame"]
