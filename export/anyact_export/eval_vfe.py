@@ -140,7 +140,8 @@ def run_product(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.nda
     names = {"blazepose": "BlazePose", "animal": "the animal head"}
     tried = "; ".join(f"{names.get(x['detector'], x['detector'])}: {x['reason']}" for x in r.get("refused", []))
     if r.get("used"):
-        how = f"re-anchored on {names.get(r['detector'], r['detector'])}" + (f" (refused before it: {tried})" if tried else "")
+        how = (f"re-anchored on {names.get(r['detector'], r['detector'])}, which agreed with {r['agree']:.0%} of "
+               f"{r['checks']} clicked joints" + (f" (refused before it: {tried})" if tried else ""))
     else:
         last = f"{names.get(r.get('detector'), '?')}: {r.get('reason', 'no report')}"
         how = f"not re-anchored ({tried + '; ' if tried else ''}{last})"
