@@ -29,12 +29,14 @@ weak, never over a confident track:
 1. **At the keyframes** it runs on the square crop around the clicked points and must agree
    with them more loosely than BlazePose: within :data:`ANIMAL_AGREE_PCK` of the clicked diagonal
    for at least :data:`ANIMAL_MIN_AGREE` of at least :data:`MIN_CHECKS` comparisons (the two
-   dogs of the reference set pass with 0.4-0.68, the swan, the cockatoo and the person fail
-   with 0-0.25; these levels were chosen on those clips, the only real footage here).
+   dogs of the reference set pass with 40-71%; the swan and the cockatoo fail with 25% or with
+   fewer than 3 joints reported: ``make eval-vfe-real``'s notes; these levels were chosen on
+   those clips, the only real footage here).
 2. **Over the clip** its crop is placed by the track (:func:`track_box`: the tracked joints' box,
    at least :data:`TRACK_CROP_MIN` of the clicked diagonal, enlarged by the heads' crop margin), so
    it looks where the clicked character is. A detection replaces a tracked joint only where the
-   track's own confidence is under :data:`TRACK_TRUST` or the joint was lost
+   track's own confidence is under :data:`TRACK_TRUST` (on the dogs, from frame-0 keypoints, such joints are right 3 times
+   in 53, ``python -m anyact_export.eval_track_confidence``) or the joint was lost
    (:func:`fill_low_confidence`); the tracker's confident joints and the clicks are kept.
 
 :func:`reanchor` and :func:`fill_low_confidence` are the numpy cores (known-answer tests);
