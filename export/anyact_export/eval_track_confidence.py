@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .eval_vfe import PCK_ALPHA, REFERENCE, _keyframes, load_reference, provenance, whole_second_frames
+from .eval_vfe import PCK_ALPHA, REFERENCE, load_reference, provenance, reference_keyframes, whole_second_frames
 
 __all__ = ["BINS", "calibration", "main"]
 
@@ -38,7 +38,7 @@ def calibration(shared: Path, clips=None) -> dict:
         ann = [a for a in c["annotated"] if a["points"]]
         out[clip] = {}
         for label, frames in (("frame-0 keypoints", [ann[0]["frame"]]), ("keyframes every 1 s", whole_second_frames(c))):
-            cue, stats = track_keypoints(video, _keyframes(c, frames), max_seconds=None, return_stats=True)
+            cue, stats = track_keypoints(video, reference_keyframes(c, frames), max_seconds=None, return_stats=True)
             conf, hits = [], []
             for a in ann:
                 f = a["frame"]

@@ -119,7 +119,9 @@ def whole_second_frames(clip_ref: dict) -> list[int]:
     return sorted(marks & annotated)
 
 
-def _keyframes(clip_ref: dict, frames) -> dict:
+def reference_keyframes(clip_ref: dict, frames) -> dict:
+    """A keypoint dict (the runtime's keyframes format) of the reference's points on ``frames``:
+    what a user who clicked exactly those points would give."""
     by = {a["frame"]: a for a in clip_ref["annotated"]}
     return {"keyframes": [{"frame": f, "points": by[f]["points"]} for f in frames if by[f]["points"]]}
 
@@ -127,7 +129,7 @@ def _keyframes(clip_ref: dict, frames) -> dict:
 def run_tracking(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.ndarray, float]:
     from anyact_runtime.vfe.tracking import track_keypoints
     t0 = time.perf_counter()
-    cue = track_keypoints(video, _keyframes(clip_ref, frames), max_seconds=None)
+    cue = track_keypoints(video, reference_keyframes(clip_ref, frames), max_seconds=None)
     return cue.joints, cue.mask, time.perf_counter() - t0
 
 
@@ -135,7 +137,7 @@ def run_product(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.nda
     """``extract_cue(video, keypoints)``: tracking + re-anchoring, as the product runs it."""
     from anyact_runtime.vfe.router import extract_cue
     t0 = time.perf_counter()
-    cue, info = extract_cue(video, _keyframes(clip_ref, frames), max_seconds=None, allow_sparse=True, reanchor=True)
+    cue, info = extract_cue(video, reference_keyframes(clip_ref, frames), max_seconds=None, allow_sparse=True, reanchor=True)
     r = info.get("reanchor") or {}
     names = {"blazepose": "BlazePose", "animal": "the animal head"}
     tried = "; ".join(f"{names.get(x['detector'], x['detector'])}: {x['reason']}" for x in r.get("refused", []))
