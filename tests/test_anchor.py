@@ -161,25 +161,29 @@ def _pck(ref: dict, ann: list, joints: np.ndarray, mask: np.ndarray) -> float:
     return hits / n
 
 
+def _tracked_twice(clip: str, allow_sparse: bool = False):
+    """The shared clip's frame-0 reference points tracked without and with re-anchoring:
+    (ref, ann, plain cue, its info, re-anchored cue, its info); skips without ../shared."""
+    from anyact_runtime.vfe.router import extract_cue
+    video = SHARED / "data" / "videos" / clip
+    if not video.is_file():
+        pytest.skip(f"the shared clips are not at {video.parent}")
+    ref, ann = _reference(clip)
+    kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
+    plain, i0 = extract_cue(video, kp, max_seconds=None, allow_sparse=allow_sparse)
+    cue, info = extract_cue(video, kp, max_seconds=None, allow_sparse=allow_sparse, reanchor=True)
+    return ref, ann, plain, i0, cue, info
+
+
 @pytest.mark.slow
 @pytest.mark.torch  # scores with anyact_export.eval_vfe
 def test_real_human_clip_reanchored_on_blazepose_and_dog_clip_filled_by_the_animal_head():
-    from anyact_runtime.vfe.router import extract_cue
-    videos = SHARED / "data" / "videos"
-    if not (videos / "tfjs_pose_squats.mp4").is_file():
-        pytest.skip(f"the shared clips are not at {videos}")
-    ref, ann = _reference("tfjs_pose_squats.mp4")
-    kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
-    plain, i0 = extract_cue(videos / "tfjs_pose_squats.mp4", kp, max_seconds=None)
-    cue, info = extract_cue(videos / "tfjs_pose_squats.mp4", kp, max_seconds=None, reanchor=True)
+    ref, ann, plain, i0, cue, info = _tracked_twice("tfjs_pose_squats.mp4")
     assert "reanchor" not in i0 and info["reanchor"]["used"] and not info["reanchor"]["swapped"], info["reanchor"]
     before, after = _pck(ref, ann, plain.joints, plain.mask), _pck(ref, ann, cue.joints, cue.mask)
     assert after >= 0.9 and after > before + 0.2, (before, after)
     np.testing.assert_array_equal(cue.joints[0][plain.mask[0]], plain.joints[0][plain.mask[0]])  # the clicks
-    ref, ann = _reference("dlclive_dog_clip.avi")
-    kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
-    plain, i0 = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True)
-    cue, info = extract_cue(videos / "dlclive_dog_clip.avi", kp, max_seconds=None, allow_sparse=True, reanchor=True)
+    ref, ann, plain, _, cue, info = _tracked_twice("dlclive_dog_clip.avi", allow_sparse=True)
     r = info["reanchor"]
     assert r["used"] and r["detector"] == "animal" and r["refused"][0]["detector"] == "blazepose", r
     from anyact_export.eval_vfe import score  # the reference set's swap-tolerant PCK, as make eval-vfe-real scores
@@ -193,14 +197,7 @@ def test_real_human_clip_reanchored_on_blazepose_and_dog_clip_filled_by_the_anim
 
 @pytest.mark.slow
 def test_swan_both_detectors_refused_and_the_track_returned_unchanged():
-    from anyact_runtime.vfe.router import extract_cue
-    videos = SHARED / "data" / "videos"
-    if not (videos / "davis_blackswan.mp4").is_file():
-        pytest.skip(f"the shared clips are not at {videos}")
-    ref, ann = _reference("davis_blackswan.mp4")
-    kp = {"keyframes": [{"frame": ann[0]["frame"], "points": ann[0]["points"]}]}
-    plain, _ = extract_cue(videos / "davis_blackswan.mp4", kp, max_seconds=None, allow_sparse=True)
-    cue, info = extract_cue(videos / "davis_blackswan.mp4", kp, max_seconds=None, allow_sparse=True, reanchor=True)
+    _, _, plain, _, cue, info = _tracked_twice("davis_blackswan.mp4", allow_sparse=True)
     r = info["reanchor"]
     assert not r["used"] and r["detector"] == "animal" and r["reason"] and r["refused"][0]["detector"] == "blazepose", r
     np.testing.assert_array_equal(cue.joints, plain.joints)

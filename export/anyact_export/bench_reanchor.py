@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from .eval_vfe import REFERENCE, load_reference
+from .eval_vfe import REFERENCE, load_reference, reference_clips, reference_keyframes
 
 __all__ = ["bench_reanchor", "main"]
 
@@ -28,12 +28,9 @@ def bench_reanchor(shared: Path, repeats: int = 3, clips=None, threads: int = 2,
     cv2.setNumThreads(threads)
     ref = load_reference(REFERENCE)
     out = {"threads": threads, "repeats": repeats, "clips": {}}
-    for clip, c in ref["clips"].items():
-        video = shared / "data" / "videos" / clip
-        if (clips and clip not in clips) or not video.is_file():
-            continue
+    for clip, c, video in reference_clips(shared, ref, clips):
         first = next(a for a in c["annotated"] if a["points"])
-        kp = {"keyframes": [{"frame": first["frame"], "points": first["points"]}]}
+        kp = reference_keyframes(c, [first["frame"]])
         best = {False: float("inf"), True: float("inf")}
         used = None
         for _ in range(max(1, repeats)):

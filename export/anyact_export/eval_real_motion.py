@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .eval_vfe import REFERENCE, load_reference, whole_second_frames
+from .eval_vfe import REFERENCE, load_reference, reference_clips, reference_keyframes, whole_second_frames
 
 __all__ = ["reference_cue", "evaluate", "markdown", "main"]
 
@@ -89,10 +89,7 @@ def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: f
         default_generator(reload=True, cue_model_dir=graph)
     ref = load_reference(REFERENCE)
     out = {}
-    for clip, c in ref["clips"].items():
-        video = shared / "data" / "videos" / clip
-        if (clips and clip not in clips) or not video.is_file():
-            continue
+    for clip, c, video in reference_clips(shared, ref, clips):
         ann = [a for a in c["annotated"] if a["points"]]
         by = {a["frame"]: a for a in ann}
         end = min(max_seconds, c["frames_in_clip"] / c["fps"])
@@ -101,13 +98,14 @@ def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: f
         res = {"character": c["character"], "seconds": round(end, 2), "settings": {}}
         for label, frames in settings.items():
             t0 = time.perf_counter()
-            kp = {"keyframes": [{"frame": f, "points": by[f]["points"]} for f in frames]}
+            kp = reference_keyframes(c, frames)
             cue, info = extract_cue(video, kp, max_seconds=None, end=end, allow_sparse=True, reanchor=True)
             t_cue = time.perf_counter() - t0
             r = info.get("reanchor") or {}
             rows = {k: {"jd_ref": [], "jd_cue": [], "jitter": []} for k in
                     ("text-only", "text-only + clean-up", "cue, learned", "cue, product")}
-            n_ref = None
+            ej, em = resample_cue(cue.joints, cue.mask, cue.fps, FPS)  # the extracted cue on the motion's frames
+            ref_cues = {}  # motion length -> the reference on those frames
             for seed in range(seeds):
                 motions = {
                     "cue, learned": generate(text=prompt, cue=cue, seed=seed, refine=0, cleanup=0, **scale),
@@ -116,9 +114,10 @@ def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: f
                 f = motions["cue, learned"].num_frames
                 motions["text-only"] = generate(text=prompt, seconds=f / FPS, seed=seed, cleanup=0)
                 motions["text-only + clean-up"] = generate(text=prompt, seconds=f / FPS, seed=seed)
-                rj, rm = reference_cue(c, f, FPS, skip_frames=frames)
+                if f not in ref_cues:
+                    ref_cues[f] = reference_cue(c, f, FPS, skip_frames=frames)
+                rj, rm = ref_cues[f]
                 n_ref = int(rm.any(1).sum())
-                ej, em = resample_cue(cue.joints, cue.mask, cue.fps, FPS)
                 for name, m in motions.items():
                     j = m.joints()
                     k = min(len(j), f)  # a text-only length may round to another token count

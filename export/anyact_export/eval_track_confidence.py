@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .eval_vfe import PCK_ALPHA, REFERENCE, load_reference, provenance, reference_keyframes, whole_second_frames
+from .eval_vfe import PCK_ALPHA, REFERENCE, load_reference, provenance, reference_clips, reference_keyframes, whole_second_frames
 
 __all__ = ["BINS", "calibration", "main"]
 
@@ -31,10 +31,7 @@ def calibration(shared: Path, clips=None) -> dict:
 
     ref = load_reference(REFERENCE)
     out = {}
-    for clip, c in ref["clips"].items():
-        video = shared / "data" / "videos" / clip
-        if (clips and clip not in clips) or not video.is_file():
-            continue
+    for clip, c, video in reference_clips(shared, ref, clips):
         ann = [a for a in c["annotated"] if a["points"]]
         out[clip] = {}
         for label, frames in (("frame-0 keypoints", [ann[0]["frame"]]), ("keyframes every 1 s", whole_second_frames(c))):

@@ -196,17 +196,25 @@ def _router_kwargs() -> dict:
     return {"allow_sparse": True} if "allow_sparse" in params else {}
 
 
-def evaluate(shared: Path, ref: dict, clips=None, log=print) -> dict:
-    from anyact_runtime.vfe.heads import KeypointHead
-    videos = shared / "data" / "videos"
-    out = {}
+def reference_clips(shared: Path, ref: dict, clips=None, log=None):
+    """The reference set's clips found under ``shared/data/videos`` (only those in ``clips`` if
+    given) as ``(name, clip_ref, video path)``; a missing clip is skipped (and said, with ``log``)."""
+    videos = Path(shared) / "data" / "videos"
     for clip, c in ref["clips"].items():
         if clips and clip not in clips:
             continue
         video = videos / clip
         if not video.is_file():
-            log(f"{clip}: not found under {videos}, skipped")
+            if log is not None:
+                log(f"{clip}: not found under {videos}, skipped")
             continue
+        yield clip, c, video
+
+
+def evaluate(shared: Path, ref: dict, clips=None, log=print) -> dict:
+    from anyact_runtime.vfe.heads import KeypointHead
+    out = {}
+    for clip, c, video in reference_clips(shared, ref, clips, log):
         ann_frames = [a["frame"] for a in c["annotated"] if a["points"]]
         first = ann_frames[0]
         keys = whole_second_frames(c)
