@@ -106,7 +106,7 @@ tune-decoder: $(VENV)/.full data
 	$(PY) -m anyact_export.decoder --tokenizer runs/tokenizer_ft/best.pt --out models/base
 
 adapter-data: $(VENV)/.full data
-	$(PY) -m anyact_training.data.adapter_data --data $(DATA)/processed --encoder runs/tokenizer_ft/best.pt --out $(DATA)/adapter
+	$(PY) -m anyact_training.data.adapter_data --data $(DATA)/processed --encoder runs/encoder/best.pt --out $(DATA)/adapter
 
 # the session-2 layout (Bandai only, separate token and condition caches), kept for its tests
 condition-data: $(VENV)/.full data

@@ -97,6 +97,8 @@ def setup(tmp_path_factory):
     save_checkpoint(root / "encoder" / "best.pt", model=tok.state_dict(), step=0, eval={}, config=config)
     save_checkpoint(root / "plain" / "best.pt", model=tok.state_dict(), step=0, eval={},
                     config={**config, "frozen_decoder": ""})
+    save_checkpoint(root / "tuned" / "best.pt", model=tok.state_dict(), step=0, eval={},
+                    config={**config, "args": {"tune_decoder": "True"}})
     return {"root": root, "processed": proc, "tok": tok, "mean": mean, "std": std, "raw": feats}
 
 
@@ -225,3 +227,73 @@ def test_encoder_without_frozen_decoder_is_refused(setup, tmp_path):
         adapter_data.build(setup["processed"], ckpt, tmp_path / "out", copies=1, views=VIEWS, synthetic=0)
     assert str(e.value).startswith(f"error: {ckpt} ")  # names the checkpoint
     assert not list((tmp_path / "out").glob("*.npz"))
+
+
+def test_encoder_tuned_with_its_decoder_is_refused(setup, tmp_path):
+    """An encoder fine-tuned together with its decoder picks other codes than the frozen base's
+    (results/token_dialect.md): the adapters would learn that dialect, so the build refuses it."""
+    ckpt = setup["root"] / "tuned" / "best.pt"
+    with pytest.raises(TrainingError, match=r"fine-tuned together with its decoder.*make encoder") as e:
+        adapter_data.build(setup["processed"], ckpt, tmp_path / "out", copies=1, views=VIEWS, synthetic=0)
+    assert str(e.value).startswith(f"error: {ckpt} ")
+    assert not list((tmp_path / "out").glob("*.npz"))
+
+
+def test_summary_names_the_encoder(setup, built):
+    on_disk = json.loads((built["out"] / "summary.json").read_text())
+    assert on_disk["encoder"] == built["summary"]["encoder"] == str(setup["root"] / "encoder" / "best.pt")
+
+
+def test_token_dialect_known_answers(setup, built, tmp_path):
+    """eval.token_dialect on the tiny build: the same tokens twice agree fully and score the same;
+    a copy whose base-layer codes are shifted by one agrees nowhere and decodes to other motion."""
+    from anyact_training.eval import token_dialect
+    other = tmp_path / "shifted"
+    other.mkdir()
+    for f in built["out"].iterdir():
+        (other / f.name).write_bytes(f.read_bytes())
+    val = dict(np.load(other / "val.npz"))
+    val["tokens"] = val["tokens"].copy()
+    val["tokens"][:, 0] = (val["tokens"][:, 0] + 1) % setup["tok"].c.codebook_size
+    np.savez(other / "val.npz", **val)
+    _, mask, res, length = tiny_models(seed=4)
+    g = torch.Generator().manual_seed(3)
+    with torch.no_grad():  # distinct values: torch.onnx merges identical initializers, which recovery refuses
+        for p in mask.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=g))
+    base = tmp_path / "base"
+    export_models(base, setup["tok"], mask, res, length, setup["mean"], setup["std"])
+    res = token_dialect.measure([built["out"], built["out"], other], setup["processed"], base / "mask_transformer.onnx",
+                                base / "decoder.onnx", limit=None)
+    a, b, c = res["rows"]
+    assert a["takes"] == 1 and a["encoder"] == str(setup["root"] / "encoder" / "best.pt")
+    assert a["agree_with_first"] == b["agree_with_first"] == 1.0 and c["agree_with_first"] == 0.0
+    assert a["base_ce"] == b["base_ce"] and np.isfinite(a["base_ce"]) and 0.0 <= a["base_acc"] <= 1.0
+    assert a["decoder_mpjpe_mm"] == b["decoder_mpjpe_mm"] != c["decoder_mpjpe_mm"]
+    assert "| `" + str(other) in token_dialect.report(res, base / "base.json")
+    with pytest.raises(TrainingError, match="no val.npz"):
+        token_dialect.measure([tmp_path / "nothing"], setup["processed"], base / "mask_transformer.onnx",
+                              base / "decoder.onnx", limit=None)
+
+
+@pytest.mark.parametrize("cue_augment", [True, False])
+def test_cue_augment_switch(setup, tmp_path, monkeypatch, cue_augment):
+    """--cue-augment 0: the train views get the virtual cameras' own augmentation only (the
+    cue-level distortions off); val and test never get the distortions; the summary says which."""
+    from anyact_training.data import augment_cue
+    seen = []
+    real = augment_cue.augmented_views
+
+    def recording(joints, fps, rng, views, **kw):
+        seen.append(kw["cue_augment"])
+        return real(joints, fps, rng, views, **kw)
+
+    monkeypatch.setattr(tokens, "sentence_encoder", lambda: (_ for _ in ()).throw(AssertionError("no real encoder")))
+    monkeypatch.setattr(adapter_data, "embed_texts", fake_embed)
+    monkeypatch.setattr(augment_cue, "augmented_views", recording)
+    summary = adapter_data.build(setup["processed"], setup["root"] / "encoder" / "best.pt", tmp_path / "out", copies=1,
+                                 views=VIEWS, synthetic=0, seed=3, log=lambda *a: None, cue_augment=cue_augment)
+    n_train = 2 * sum(1 for _, s, *_ in TAKES if s == "train")  # originals + one copy each
+    assert seen[:n_train] == [cue_augment] * n_train and not any(seen[n_train:])
+    assert len(seen) == n_train + sum(1 for _, s, *_ in TAKES if s != "train")
+    assert summary["cue_augment"] is cue_augment

@@ -2,6 +2,11 @@
 
     python -m anyact_training.data.adapter_data --data data/processed --encoder runs/encoder/best.pt --out data/adapter
 
+The encoder must speak the frozen base's own "dialect": the one `make encoder` trains against the
+shipped decoder and codebooks, never one fine-tuned with its decoder (`make tune-decoder`), which
+picks other codes for the same motion (base CE on its Bandai val tokens 2.74 against 2.56:
+`python -m anyact_training.eval.token_dialect`, results/token_dialect.md); such an encoder is refused.
+
 For every take of every source of the data build (Bandai-Namco, CMU, ...) plus the procedural
 families of `synth_motion` (source "synthetic", train split only), and for the train split
 `--copies` motion-level augmented copies of each (`augment.random_motion_augment`: time warp,
@@ -80,7 +85,7 @@ def source_takes(processed: Path, split: str, synthetic: int, seed: int):
 
 
 def build(processed: Path, encoder: Path, out: Path, copies: int = 2, views: int = 4, synthetic: int = 40,
-          seed: int = 0, limit: int | None = None, log=print) -> dict:
+          seed: int = 0, limit: int | None = None, log=print, cue_augment: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     st = torch.load(encoder, map_location="cpu", weights_only=False)
@@ -88,11 +93,17 @@ def build(processed: Path, encoder: Path, out: Path, copies: int = 2, views: int
     if not graph:
         raise TrainingError(f"error: {encoder} is not an encoder trained against the shipped decoder "
                          f"(train_tokenizer --frozen-decoder): its tokens would not be the base's")
+    if str(st["config"].get("args", {}).get("tune_decoder", "False")) == "True":
+        raise TrainingError(f"error: {encoder} was fine-tuned together with its decoder (train_tokenizer --tune-decoder): "
+                            f"its tokens are meant for that decoder, and the frozen base's transformers were trained on "
+                            f"other codes for the same motion (results/token_dialect.md). Use the encoder trained "
+                            f"against the frozen decoder alone (`make encoder`: runs/encoder/best.pt)")
     inits = graph_weights(Path(graph))
     mean, std = inits["mean"], inits["std"]
     tok = load_tokenizer(encoder)
     per_split, captions = {}, {augment.NEUTRAL_PROMPT}
-    summary: dict = {"copies": copies, "views": views, "synthetic_per_family": synthetic, "sources": {}}
+    summary: dict = {"encoder": str(encoder), "cue_augment": cue_augment, "copies": copies, "views": views,
+                     "synthetic_per_family": synthetic, "sources": {}}
     for si, split in enumerate(("train", "val", "test")):
         rng = np.random.default_rng([seed, si])
         takes = source_takes(processed, split, synthetic, seed)
@@ -114,7 +125,7 @@ def build(processed: Path, encoder: Path, out: Path, copies: int = 2, views: int
                     log(f"skipped {vname}: {len(feats)} frames" + ("" if np.isfinite(feats).all() else ", non-finite"))
                     continue
                 joints = features_to_motion(feats.astype(np.float64), FPS).joints()
-                l3, g, l2 = conditions(joints, rng, views, cue_augment=(split == "train"))
+                l3, g, l2 = conditions(joints, rng, views, cue_augment=cue_augment and split == "train")
                 with torch.no_grad():
                     idx = tok.encode(torch.from_numpy((feats - mean) / std)[None])[0].numpy().astype(np.int16)
                 cs = _captions(caps, mirrored)
@@ -157,11 +168,13 @@ def main(argv=None) -> int:
     ap.add_argument("--views", type=int, default=4, help="virtual cameras per take")
     ap.add_argument("--synthetic", type=int, default=40, help="procedural takes per family (train only; 0: none)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cue-augment", type=int, choices=[0, 1], default=1,
+                    help="the cue-level augmentation of the train views (0: the virtual cameras' own augmentation only)")
     ap.add_argument("--limit", type=int, default=None, help="first N takes per split (and N procedural ones): a smoke test")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     print(json.dumps(build(args.data, args.encoder, args.out, args.copies, args.views, args.synthetic, args.seed,
-                           args.limit), indent=1))
+                           args.limit, cue_augment=bool(args.cue_augment)), indent=1))
     return 0
 
 
