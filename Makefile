@@ -105,7 +105,11 @@ tune-decoder: $(VENV)/.full data
 	$(PY) -m anyact_training.stages.train_tokenizer --frozen-decoder models/base/decoder.onnx --tune-decoder --init-encoder runs/encoder/best.pt --synthetic 40 --out runs/tokenizer_ft --steps 2000 --batch 64 --lr 2e-4 --eval-takes 60 --threads 1
 	$(PY) -m anyact_export.decoder --tokenizer runs/tokenizer_ft/best.pt --out models/base
 
-adapter-data: $(VENV)/.full data
+# its tokens must be the frozen base's own: the encoder of `make encoder` (results/token_dialect.md)
+runs/encoder/best.pt:
+	$(MAKE) encoder
+
+adapter-data: $(VENV)/.full data runs/encoder/best.pt
 	$(PY) -m anyact_training.data.adapter_data --data $(DATA)/processed --encoder runs/encoder/best.pt --out $(DATA)/adapter
 
 # the session-2 layout (Bandai only, separate token and condition caches), kept for its tests
