@@ -18,7 +18,7 @@ For each build this reports, on the Bandai val takes (what the base was trained 
   seeded corruptions; the base card's own validation numbers (on the session-2 tokens) are the
   reference line;
 * the shipped decoder's root-relative MPJPE (mm) decoding the build's tokens (all layers)
-  against the take's own joints;
+  against the take's own joints, the median over the takes;
 * the share of base-layer tokens equal to the first build's.
 """
 from __future__ import annotations
