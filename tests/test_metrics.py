@@ -420,3 +420,17 @@ def test_dominant_frequency_known_answer():
     assert M.dominant_frequency(noisy, fps) == pytest.approx(1.5, abs=0.05)
     with pytest.raises(ValueError, match="too short"):
         M.dominant_frequency(sig[:20], fps)
+
+
+def test_root_relative_mpjpe_known_answers():
+    rng = np.random.default_rng(0)
+    ref = rng.normal(size=(7, 22, 3))
+    assert M.root_relative_mpjpe(ref, ref) == 0.0
+    assert M.root_relative_mpjpe(ref + np.array([0.3, -1.0, 2.0]), ref) == pytest.approx(0.0, abs=1e-9)  # the whole body moved
+    moved = ref.copy()
+    moved[:, 5, 0] += 0.01  # one joint (not the hips) 1 cm off in every frame
+    assert M.root_relative_mpjpe(moved, ref) == pytest.approx(10.0 / 22)
+    with pytest.raises(ValueError, match="same shape"):
+        M.root_relative_mpjpe(ref[:5], ref)
+    with pytest.raises(ValueError, match="non-finite"):
+        M.root_relative_mpjpe(np.full_like(ref, np.nan), ref)

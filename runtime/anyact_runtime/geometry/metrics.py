@@ -44,6 +44,7 @@ __all__ = [
     "jd_per_view",
     "view_axes",
     "jitter",
+    "root_relative_mpjpe",
     "foot_skating_ratio",
     "foot_floating",
     "foot_sliding_distance",
@@ -273,6 +274,22 @@ def jitter(joints: np.ndarray, fps: float) -> float:
     fps = _check_fps(fps)
     d3 = np.diff(x, n=3, axis=0)
     return float(np.linalg.norm(d3, axis=-1).mean() * fps**3)
+
+
+def root_relative_mpjpe(pred: np.ndarray, ref: np.ndarray) -> float:
+    """Mean per-joint position error in millimetres, each pose taken relative to its own hips.
+
+    ``1000 * mean over frames t and joints j of ||(pred[t, j] - pred[t, Hips]) - (ref[t, j] -
+    ref[t, Hips])||_2`` for two ``(F, 22, 3)`` motions in metres of the same length: the error of
+    the pose, whatever the root trajectory. Equal motions give 0; a constant offset of the whole
+    body gives 0; moving one joint by 1 cm in every frame gives 10 / 22 mm.
+    """
+    a = _check_motion(pred, "pred", 1)
+    b = _check_motion(ref, "ref", 1)
+    if a.shape != b.shape:
+        raise ValueError(f"pred and ref must have the same shape, got {a.shape} and {b.shape}")
+    h = JOINT_INDEX["Hips"]
+    return 1000.0 * float(np.linalg.norm((a - a[:, h:h + 1]) - (b - b[:, h:h + 1]), axis=-1).mean())
 
 
 # --------------------------------------------------------------------------------------------

@@ -28,17 +28,16 @@ import json
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
 import torch
-import torch.nn.functional as F
 
-from anyact_runtime.motion.features import FPS, HIPS, features_to_motion
-from anyact_runtime.sessions import session_options
+from anyact_runtime.geometry.metrics import root_relative_mpjpe
+from anyact_runtime.motion.features import FPS, features_to_motion
+from anyact_runtime.sessions import session
 
 from ..errors import TrainingError, run_main
 from ..models.recover import mask_transformer_from_onnx
 from ..stages.train_adapters import ConditionSet
-from ..stages.train_generator import corrupt
+from ..stages.train_generator import corrupt, masked_token_loss
 
 REPEATS = 3
 BATCH = 128
@@ -55,18 +54,18 @@ def base_ce(base, cs: ConditionSet, takes: np.ndarray) -> tuple[float, float]:
             x, target = corrupt(tok, lens, c, rng)
             with torch.no_grad():
                 logits = base(x, text, torch.zeros(len(lens)), lens)
-            ces.append(float(F.cross_entropy(logits[target], tok[target], label_smoothing=0.1)))
-            accs.append(float((logits[target].argmax(-1) == tok[target]).float().mean()))
+            ce, acc = masked_token_loss(logits, tok, target)
+            ces.append(float(ce))
+            accs.append(float(acc))
     return float(np.mean(ces)), float(np.mean(accs))
 
 
-def decoder_mpjpe(decoder: ort.InferenceSession, tokens: np.ndarray, joints: np.ndarray) -> float:
+def decoder_mpjpe(decoder, tokens: np.ndarray, joints: np.ndarray) -> float:
     """Root-relative MPJPE (mm) of the shipped decoder's motion from (N, Q) tokens against (F, 22, 3) joints."""
     feats = decoder.run(None, {"tokens": tokens[None].astype(np.int64)})[0][0]
     jp = features_to_motion(feats.astype(np.float64), FPS).joints()
     n = min(len(jp), len(joints))
-    rel = (jp[:n] - jp[:n, HIPS:HIPS + 1]) - (joints[:n] - joints[:n, HIPS:HIPS + 1])
-    return 1000 * float(np.linalg.norm(rel, axis=-1).mean())
+    return root_relative_mpjpe(jp[:n], joints[:n])
 
 
 def truth_joints(processed: Path) -> dict[str, np.ndarray]:
@@ -77,7 +76,7 @@ def truth_joints(processed: Path) -> dict[str, np.ndarray]:
 
 def measure(builds: list[Path], processed: Path, base_graph: Path, decoder_graph: Path, limit: int | None) -> dict:
     base = mask_transformer_from_onnx(base_graph).eval()
-    decoder = ort.InferenceSession(str(decoder_graph), session_options(), providers=["CPUExecutionProvider"])
+    decoder = session(decoder_graph)
     truth = truth_joints(processed)
     rows, first = [], None
     for build in builds:

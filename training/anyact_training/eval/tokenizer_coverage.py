@@ -26,13 +26,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from anyact_runtime.geometry.metrics import root_relative_mpjpe
 from anyact_runtime.motion.features import FPS, features_to_motion, motion_to_features
 
 from ..data.tokens import load_tokenizer
 from ..errors import TrainingError, run_main
 from ..models.recover import graph_weights
-
-HIPS = 1
 
 
 def mpjpe(tok, mean, std, feats: np.ndarray) -> tuple[float, float]:
@@ -46,8 +45,7 @@ def mpjpe(tok, mean, std, feats: np.ndarray) -> tuple[float, float]:
     jg = features_to_motion(f.astype(np.float64), FPS).joints()
     out = []
     for rec in (full, base):
-        jp = features_to_motion(rec.astype(np.float64), FPS).joints()
-        out.append(1000 * float(np.linalg.norm((jp - jp[:, HIPS:HIPS + 1]) - (jg - jg[:, HIPS:HIPS + 1]), axis=-1).mean()))
+        out.append(root_relative_mpjpe(features_to_motion(rec.astype(np.float64), FPS).joints(), jg))
     return out[0], out[1]
 
 

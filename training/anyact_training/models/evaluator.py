@@ -19,6 +19,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from anyact_runtime.geometry.metrics import root_relative_mpjpe
 from anyact_runtime.motion.features import FPS, motion_to_features
 
 from ..common import FeatureSet, train_loop
@@ -195,8 +196,7 @@ def residual_check(args) -> int:
         def mpjpe(ix, jg=jg):
             with torch.no_grad():
                 rec = tok.decode(ix)[0].numpy()
-            jp = features_to_motion(rec * va.std + va.mean).joints()
-            return 1000 * np.linalg.norm((jp - jp[:, 1:2]) - (jg - jg[:, 1:2]), axis=-1).mean()
+            return root_relative_mpjpe(features_to_motion(rec * va.std + va.mean).joints(), jg)
 
         q0 = idx.clone()
         q0[..., 1:] = -1

@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from anyact_runtime.cue.layout import GLOBAL_DIM, LOCAL2D_DIM, LOCAL3D_DIM, TOKEN_STRIDE
 
@@ -34,7 +33,7 @@ from ..data.augment import NEUTRAL_PROMPT, TEXT_EMPTY_PROB, TEXT_NEUTRAL_PROB
 from ..errors import TrainingError, run_main
 from ..losses.adapter_losses import alignment_loss, orthogonality_loss
 from ..models.generator import MaskTransformer, load_transformer
-from .train_generator import TokenSet, corrupt
+from .train_generator import TokenSet, corrupt, masked_token_loss
 
 CUE_DROP = 0.1
 GA_DROP = 0.3
@@ -234,13 +233,12 @@ def main(argv=None) -> int:
             if lam_o > 0:
                 l_o = orthogonality_loss(res_g, res_local, lens)
         logits = adapted_logits(base, x, text, drop, lens, sets)
-        ce = F.cross_entropy(logits[target], tok[target], label_smoothing=0.1)
+        ce, acc = masked_token_loss(logits, tok, target)
         l_3d = torch.zeros(())
         if la3d is not None and lam_3d > 0:
             with torch.no_grad():
                 res_3d = la3d(emb, l3, lens, cue_drop)
             l_3d = alignment_loss(res_local, res_3d, lens)
-        acc = (logits[target].argmax(-1) == tok[target]).float().mean()
         return ce + lam_o * l_o + lam_3d * l_3d, ce, l_o, l_3d, acc
 
     def step_fn(step):

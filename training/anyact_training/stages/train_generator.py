@@ -54,6 +54,14 @@ class TokenSet:
                 torch.from_numpy(self.text[caps]), torch.from_numpy((rng.random(len(takes)) < COND_DROP).astype(np.float32)))
 
 
+def masked_token_loss(logits, y, where):
+    """Cross-entropy (label smoothing 0.1) and accuracy of ``logits`` (B, N, C) against the codes
+    ``y`` (B, N) at the positions ``where`` (B, N) bool: the loss every transformer stage and the
+    adapters train and validate with."""
+    loss = F.cross_entropy(logits[where], y[where], label_smoothing=0.1)
+    return loss, (logits[where].argmax(-1) == y[where]).float().mean()
+
+
 def corrupt(tokens0, lengths, cfg: TransformerConfig, rng: np.random.Generator):
     """MoMask/BERT corruption of the base layer: per row a cosine-schedule share of the valid
     positions is chosen; of those 80% -> MASK, 10% -> random code, 10% kept. Returns the input
@@ -99,16 +107,12 @@ def main(argv=None) -> int:
         if args.stage == "mask":
             x, target = corrupt(tok[..., 0], lens, cfg, rng)
             logits = model(x, text, drop, lens)
-            y = tok[..., 0]
-            loss = F.cross_entropy(logits[target], y[target], label_smoothing=0.1)
-            acc = (logits[target].argmax(-1) == y[target]).float().mean()
+            loss, acc = masked_token_loss(logits, tok[..., 0], target)
         elif args.stage == "residual":
             q = torch.from_numpy(rng.integers(1, cfg.num_quantizers, size=len(lens)))
             logits = model(tok, q, text, drop, lens)
             valid = torch.arange(tok.shape[1])[None] < lens[:, None]
-            y = tok[torch.arange(len(lens)), :, q]
-            loss = F.cross_entropy(logits[valid], y[valid], label_smoothing=0.1)
-            acc = (logits[valid].argmax(-1) == y[valid]).float().mean()
+            loss, acc = masked_token_loss(logits, tok[torch.arange(len(lens)), :, q], valid)
         else:
             logits = model(text)
             loss = F.cross_entropy(logits, lens)
