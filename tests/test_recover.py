@@ -240,6 +240,9 @@ def test_cue_adapter_refuses_another_base(tiny):
         other.backbone.blocks[1].ln2.bias.mul_(1.01)
     with pytest.raises(R.RecoveryError, match=r"base weights \(backbone\.blocks\.1\.ln2\.bias\) differ from the given base"):
         R.cue_adapter_from_onnx(tiny["root"] / "condition" / "mask_transformer_cue.onnx", other)
+    # a warm start on a fine-tuned base takes the adapter alone, unchanged
+    ad = R.cue_adapter_from_onnx(tiny["root"] / "condition" / "mask_transformer_cue.onnx", other, same_base=False)
+    _assert_weights(ad.state_dict(), tiny["adapter"].state_dict(), FP32)
 
 
 def test_cue_adapter_on_a_base_stored_otherwise(tiny, tmp_path):

@@ -46,7 +46,7 @@ from ..stages.train_adapters import AdapterBundle
 
 METHODS = {
     "a": ("text-only base", None),
-    "b0": ("2D-LA as shipped in models/condition", "onnx:models/condition/mask_transformer_cue.onnx"),
+    "b0": ("2D-LA as shipped in models/condition", "onnx:condition/mask_transformer_cue.onnx"),  # under --models
     "b": ("2D-LA (full method)", "adapter2"),
     "b'": ("2D-LA, ablation protocol", "adapter2_short"),
     "c": ("without L_3D", "adapter2_no_l3d"),
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
             continue
         if run.startswith("onnx:"):
             from ..models.recover import cue_adapter_from_onnx
-            path = Path(run[5:])
+            path = args.models / run[5:]
             if not path.exists():
                 missing.append(f"({key}) {METHODS[key][0]}: {path} missing")
                 continue

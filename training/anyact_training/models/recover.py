@@ -184,8 +184,12 @@ def decoder_from_onnx(path: Path, tc: TokenizerConfig | None = None) -> tuple[RV
     return wrapper.tok, inits["mean"], inits["std"]
 
 
-def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
-    """The shipped 2D-LA (models/condition/mask_transformer_cue.onnx) as an Adapter on `base`."""
+def cue_adapter_from_onnx(path: Path, base: MaskTransformer, same_base: bool = True):
+    """The shipped 2D-LA (models/condition/mask_transformer_cue.onnx) as an Adapter on `base`.
+
+    ``same_base`` (default): the graph's own base must be ``base`` (an evaluation of the graph as
+    shipped). False: only the adapter is taken, to warm-start a 2D-LA on another (e.g. a fine-tuned)
+    base; the graph is still parity-checked with its own base."""
     from anyact_export.adapter import CueMaskGraph, export_cue_module
 
     from ..adapters.adapter import Adapter
@@ -197,7 +201,7 @@ def cue_adapter_from_onnx(path: Path, base: MaskTransformer):
     check_parity(path, lambda *a: wrapper(*a), "cue", base.c)  # the graph as recovered, with its own base
     # the shipped graph's base must be the frozen base we were given, up to fp16 rounding: a compact
     # weight storage (anyact_export.compact) may store the two graphs differently (fp32/fp16/fp16+int8)
-    for (k, a), b in zip(wrapper.base.state_dict().items(), base.state_dict().values()):
+    for (k, a), b in zip(wrapper.base.state_dict().items(), base.state_dict().values()) if same_base else ():
         if not torch.allclose(a, b, rtol=2 ** -10, atol=1e-6):
             raise RecoveryError(f"{path}: its base weights ({k}) differ from the given base model")
     wrapper.base = base

@@ -132,7 +132,9 @@ def load_base(path: Path) -> MaskTransformer:
 def warm_start(bundle: AdapterBundle, base: MaskTransformer, cue_graph: Path, stage: int) -> None:
     """Initialise the local adapter from the shipped 2D-LA (see the module docstring)."""
     from ..models.recover import cue_adapter_from_onnx
-    shipped = cue_adapter_from_onnx(cue_graph, base)
+    # the adapter alone: its weights do not depend on the base, so a 2D-LA trained on the shipped
+    # base is a warm start on a fine-tuned one too (the graph is parity-checked with its own base)
+    shipped = cue_adapter_from_onnx(cue_graph, base, same_base=False)
     if stage == 2:
         bundle.local.load_state_dict(shipped.state_dict())
         return

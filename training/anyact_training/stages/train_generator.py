@@ -5,7 +5,15 @@ estimator (one stage per call; each resumes from runs/<stage>/last.pt).
     python -m anyact_training.stages.train_generator --stage residual [--steps N]
     python -m anyact_training.stages.train_generator --stage length   [--steps N]
 
-Needs data/tokens (python -m anyact_training.data.tokens). Conditioning: one of the take's four
+Needs data/tokens (python -m anyact_training.data.tokens), or any build with the same arrays (e.g.
+`make adapter-data`'s union of Bandai, CMU, the procedural families and their augmented copies,
+whose base layer is the frozen base's own dialect since session 8). `--init` warm-starts the mask or
+residual transformer from a shipped graph (recovered exactly, models/recover.py) or a checkpoint,
+to fine-tune the frozen base on more motion:
+
+    python -m anyact_training.stages.train_generator --stage mask --tokens data/adapter_s8 \
+        --init models/base/mask_transformer.onnx --out runs/mask_union --lr 1e-4 --steps 1500
+ Conditioning: one of the take's four
 captions at random; with probability 0.1 the text is dropped (drop flag 1 -> the zero vector,
 the explicit unconditional embedding used by guidance).
 """
@@ -20,7 +28,14 @@ import torch
 import torch.nn.functional as F
 
 from ..common import train_loop
-from ..models.generator import LengthEstimator, MaskTransformer, ResidualTransformer, TransformerConfig, cosine_mask_ratio
+from ..models.generator import (
+    LengthEstimator,
+    MaskTransformer,
+    ResidualTransformer,
+    TransformerConfig,
+    cosine_mask_ratio,
+    load_transformer,
+)
 
 COND_DROP = 0.1
 
@@ -82,6 +97,19 @@ def corrupt(tokens0, lengths, cfg: TransformerConfig, rng: np.random.Generator):
     return x, target
 
 
+def initial_weights(stage: str, path: Path):
+    """The mask or residual transformer to start from: a graph (recovered and parity-checked) or a
+    checkpoint of this script."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--init {path}: no such file (a .onnx graph or a runs/<stage>/*.pt checkpoint)")
+    cls = {"mask": MaskTransformer, "residual": ResidualTransformer}[stage]
+    if path.suffix == ".onnx":
+        from ..models.recover import mask_transformer_from_onnx, residual_transformer_from_onnx
+        return {"mask": mask_transformer_from_onnx, "residual": residual_transformer_from_onnx}[stage](path)
+    return load_transformer(path, cls)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stage", choices=["mask", "residual", "length"], required=True)
@@ -92,13 +120,20 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=2e-4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--init", type=Path, default=None,
+                    help="warm start (mask / residual): a shipped graph (.onnx) or a checkpoint (.pt); ignored on resume")
     args = ap.parse_args(argv)
+    if args.init is not None and args.stage == "length":
+        ap.error("--init is for the mask and residual stages")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     out = args.out or Path("runs") / args.stage
     cfg = TransformerConfig()
     train, val = TokenSet(args.tokens, "train"), TokenSet(args.tokens, "val")
     model = {"mask": MaskTransformer, "residual": ResidualTransformer, "length": LengthEstimator}[args.stage](cfg)
+    if args.init is not None and not (out / "last.pt").exists():
+        model.load_state_dict(initial_weights(args.stage, args.init).state_dict())
+        print(f"{args.stage}: warm start from {args.init}", flush=True)
     print(f"{args.stage}: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters", flush=True)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, betas=(0.9, 0.99),
                             weight_decay=1e-5 if args.stage != "length" else 1e-3)
