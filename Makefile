@@ -112,6 +112,18 @@ runs/encoder/best.pt:
 adapter-data: $(VENV)/.full data runs/encoder/best.pt
 	$(PY) -m anyact_training.data.adapter_data --data $(DATA)/processed --encoder runs/encoder/best.pt --out $(DATA)/adapter
 
+# tune-base (session 9): the frozen base's mask and residual transformers fine-tuned on adapter-data's
+# union (Bandai, CMU, the procedural families, augmented copies; base-dialect tokens), ~37 min each on
+# one core (run side by side), then a models folder with them: runs/models_union (ANYACT_MODELS=...).
+# A cue graph for it: stage 2 with --base runs/models_union/base/mask_transformer.onnx, then
+# anyact_export.adapter --base ... --out runs/models_union/condition.
+BASE_TUNE_STEPS ?= 2000
+.PHONY: tune-base
+tune-base: $(VENV)/.full
+	$(PY) -m anyact_training.stages.train_generator --stage mask --tokens $(DATA)/adapter --init models/base/mask_transformer.onnx --out runs/mask_union --lr 1e-4 --steps $(BASE_TUNE_STEPS) --threads 1 --seed 9
+	$(PY) -m anyact_training.stages.train_generator --stage residual --tokens $(DATA)/adapter --init models/base/residual_transformer.onnx --out runs/residual_union --lr 1e-4 --steps $(BASE_TUNE_STEPS) --threads 1 --seed 9
+	$(PY) -m anyact_export.base_update --mask runs/mask_union/best.pt --residual runs/residual_union/best.pt --out runs/models_union
+
 # the session-2 layout (Bandai only, separate token and condition caches), kept for its tests
 condition-data: $(VENV)/.full data
 	$(PY) -m anyact_training.data.condition_data --data $(DATA)/processed --out $(DATA)/condition

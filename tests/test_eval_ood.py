@@ -94,6 +94,12 @@ def test_floor_penetration_and_generated_frequency():
     t = np.arange(160) / 20.0
     j = C.author_flaps(t, 1.5, C.PROPORTIONS["human"])
     assert abs(P.generated_frequency(j, 0) - 1.5) <= 0.04
+    # the flaps carry their beat; the same figure swaying slowly twice as far carries less of it
+    assert P.generated_beat(j, 0, 1.5) > 0.8
+    sway = j.copy()
+    limbs = [i for i in P.CUE_JOINT_INDICES if i != JOINT_INDEX["Hips"]]  # the signal is root-relative
+    sway[:, limbs, 0] += 0.5 * np.sin(2 * np.pi * 0.4 * t)[:, None]
+    assert P.generated_beat(sway, 0, 1.5) < 0.5 * P.generated_beat(j, 0, 1.5)
     assert P.rhythm_hit(1.09, 1.0) and P.rhythm_hit(0.91, 1.0)
     assert not P.rhythm_hit(1.11, 1.0) and not P.rhythm_hit(0.89, 1.0)
 
@@ -113,8 +119,11 @@ def test_family_stats_known_answers():
     assert s["pen_cue"] == pytest.approx(1.0) and s["pen_text"] == 0.0
     assert (s["rhythm_cue_hits"], s["rhythm_cue_total"]) == (2, 3) and s["rhythm_cue_share"] == pytest.approx(2 / 3)
     assert (s["rhythm_text_hits"], s["rhythm_text_total"]) == (0, 2)
+    beats = [dict(_rec(0.1, 0.4, True, False), beat_cue=0.2, beat_text=0.1, beat_known=0.9), _rec(0.3, 0.4, False, False)]
+    s = P.family_stats(beats)  # the beat shares: means over the records that have them
+    assert (s["beat_cue"], s["beat_text"], s["beat_known"]) == pytest.approx((0.2, 0.1, 0.9))
     s = P.family_stats([_rec(0.1, 0.2, fsr=(0.1, 0.0))])
-    assert math.isnan(s["r_fsr"]) and math.isnan(s["rhythm_cue_share"]) and s["rhythm_cue_total"] == 0
+    assert "beat_cue" not in s and math.isnan(s["r_fsr"]) and math.isnan(s["rhythm_cue_share"]) and s["rhythm_cue_total"] == 0
     with pytest.raises(ValueError):
         P.family_stats([])
 

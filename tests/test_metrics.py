@@ -422,6 +422,21 @@ def test_dominant_frequency_known_answer():
         M.dominant_frequency(sig[:20], fps)
 
 
+def test_band_power_share_known_answers():
+    fps, t = 20.0, np.arange(320) / 20.0
+    beat, slow = np.sin(2 * np.pi * 2.0 * t), np.sin(2 * np.pi * 0.5 * t + 0.3)
+    assert M.band_power_share(beat, fps, 2.0) > 0.95
+    assert M.band_power_share(slow, fps, 2.0) < 0.01  # no power at the beat
+    # equal amplitudes: half the power each; the beat at a fifth of the amplitude: ~1/26 of it
+    assert M.band_power_share(np.stack([beat, slow], 1), fps, 2.0) == pytest.approx(0.5, abs=0.03)
+    assert M.band_power_share(0.2 * beat + slow, fps, 2.0) == pytest.approx(0.04 / 1.04, abs=0.01)
+    assert M.band_power_share(np.zeros(320), fps, 2.0) == 0.0
+    with pytest.raises(ValueError, match="must lie in"):
+        M.band_power_share(beat, fps, 9.0)
+    with pytest.raises(ValueError, match="too short"):
+        M.band_power_share(beat[:20], fps, 2.0)
+
+
 def test_root_relative_mpjpe_known_answers():
     rng = np.random.default_rng(0)
     ref = rng.normal(size=(7, 22, 3))

@@ -49,6 +49,8 @@ __all__ = [
     "foot_floating",
     "foot_sliding_distance",
     "compute_metrics",
+    "dominant_frequency",
+    "band_power_share",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -473,6 +475,27 @@ def dominant_frequency(signal: np.ndarray, fps: float, min_hz: float = 0.3, max_
     flattened per frame): the mean-removed, Hann-windowed power spectra of the K channels are
     summed and the peak in ``[min_hz, max_hz]`` is returned (zero-padded to >= 1024 bins for
     resolution). Raises ValueError if the signal is shorter than two periods of ``min_hz``."""
+    freqs, power = _band_spectrum(signal, fps, min_hz, max_hz)
+    return float(freqs[np.argmax(power)])
+
+
+def band_power_share(signal: np.ndarray, fps: float, hz: float, tol: float = 0.1,
+                     min_hz: float = 0.3, max_hz: float = 5.0) -> float:
+    """Share of a motion signal's power (the spectrum of :func:`dominant_frequency`, in
+    ``[min_hz, max_hz]``) that lies within ``tol`` (relative) of ``hz``: 1 for a pure oscillation
+    at ``hz``, near 0 when slower or faster motion dominates; 0 for a signal with no power in the
+    band. How strongly a motion carries a known beat, whatever else it does."""
+    if not (np.isfinite(hz) and min_hz <= hz <= max_hz and 0 < tol < 1):
+        raise ValueError(f"hz {hz} must lie in [{min_hz}, {max_hz}] and tol {tol} in (0, 1)")
+    freqs, power = _band_spectrum(signal, fps, min_hz, max_hz)
+    total = float(power.sum())
+    if total <= 0:
+        return 0.0
+    return float(power[np.abs(freqs - hz) <= tol * hz].sum() / total)
+
+
+def _band_spectrum(signal, fps: float, min_hz: float, max_hz: float):
+    """(freqs, power) in ``[min_hz, max_hz]`` of the mean-removed, Hann-windowed channels summed."""
     x = np.asarray(signal, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
@@ -486,4 +509,4 @@ def dominant_frequency(signal: np.ndarray, fps: float, min_hz: float = 0.3, max_
     power = (np.abs(np.fft.rfft(x, n=n, axis=0)) ** 2).sum(1)
     freqs = np.fft.rfftfreq(n, 1.0 / fps)
     band = (freqs >= min_hz) & (freqs <= max_hz)
-    return float(freqs[band][np.argmax(power[band])])
+    return freqs[band], power[band]

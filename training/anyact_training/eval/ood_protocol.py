@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from anyact_runtime.geometry.metrics import dominant_frequency
+from anyact_runtime.geometry.metrics import band_power_share, dominant_frequency
 from anyact_runtime.geometry.views import JD_VIEWS, orthographic_view_project
 from anyact_runtime.motion.features import FPS
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, FOOT_JOINTS, JOINT_INDEX
@@ -51,12 +51,24 @@ def floor_penetration_cm(joints: np.ndarray) -> float:
     return float(np.maximum(-lowest, 0.0).mean() * 100.0)
 
 
+def _sparse_view_signal(joints: np.ndarray, view: int) -> np.ndarray:
+    yaw, pitch = JD_VIEWS[view]
+    proj = orthographic_view_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [JOINT_INDEX["Hips"]]], yaw, pitch)
+    return proj.reshape(len(joints), -1)
+
+
 def generated_frequency(joints: np.ndarray, view: int) -> float:
     """Dominant frequency of the generated sparse joints (root-relative) seen in JD view
     ``view`` — eval_condition's rhythm computation."""
-    yaw, pitch = JD_VIEWS[view]
-    proj = orthographic_view_project(joints[:, list(CUE_JOINT_INDICES)] - joints[:, [JOINT_INDEX["Hips"]]], yaw, pitch)
-    return dominant_frequency(proj.reshape(len(joints), -1), FPS)
+    return dominant_frequency(_sparse_view_signal(joints, view), FPS)
+
+
+def generated_beat(joints: np.ndarray, view: int, known_hz: float) -> float:
+    """How strongly the generated sparse joints (as in :func:`generated_frequency`) carry the cue's
+    beat: the share of their power within RHYTHM_TOL of ``known_hz`` (``band_power_share``). A
+    motion that moves at the beat but less than it moves slowly scores low even when its
+    dominant frequency is missed only narrowly; compare with the cue's own share."""
+    return band_power_share(_sparse_view_signal(joints, view), FPS, known_hz, RHYTHM_TOL)
 
 
 def rhythm_hit(freq: float, known: float, tol: float = RHYTHM_TOL) -> bool:
@@ -81,6 +93,10 @@ def family_stats(records: list[dict]) -> dict:
                jd_ratio=_ratio(mean["jd_cue"], mean["jd_text"]),
                r_jitter=_ratio(mean["jitter_cue"], mean["jitter_text"]),
                r_fsr=_ratio(mean["fsr_cue"], mean["fsr_text"]))
+    for key in ("beat_cue", "beat_text", "beat_known"):  # periodic cases only (absent in older stores)
+        vals = [r[key] for r in records if r.get(key) is not None]
+        if vals:
+            out[key] = float(np.mean(vals))
     for side in ("cue", "text"):
         hits = [r[f"rhythm_{side}"] for r in records if r.get(f"rhythm_{side}") is not None]
         out[f"rhythm_{side}_hits"] = int(sum(hits))

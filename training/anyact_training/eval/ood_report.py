@@ -39,7 +39,9 @@ def render_markdown(store: dict) -> str:
              "`training/anyact_training/eval/ood.py`. JD-Min ratio = mean JD-Min with the cue / mean JD-Min "
              "of the text-only base with the same prompt, length and seeds (lower is better); rhythm = share "
              "of generations of periodic authored cases whose dominant frequency is within 10% of the known "
-             "one; R-Jitter / R-FSR = cue / text-only; penetration = mean depth of the lowest foot joint "
+             "one; beat share = share of the generated sparse joints' power (0.3-5 Hz) within 10% of the known "
+             "frequency, beside the cue's own (a motion that moves mostly slower than the cue scores low); "
+             "R-Jitter / R-FSR = cue / text-only; penetration = mean depth of the lowest foot joint "
              "below the floor (cm).", "",
              "HDM05 (evaluation only): M. Müller, T. Röder, M. Clausen, B. Eberhardt, B. Krüger, A. Weber, "
              "\"Documentation Mocap Database HDM05\", CG-2007-2, Universität Bonn, 2007 (CC BY-SA 3.0); the "
@@ -116,8 +118,8 @@ def render_markdown(store: dict) -> str:
         fams = run["families"]
         if fams:
             lines += ["| part | family | prompt | cases | gens | JD-Min cue | JD-Min text | ratio | R-Jitter | R-FSR | "
-                      "penetration cue / text (cm) | rhythm cue | rhythm text | known Hz |",
-                      "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                      "penetration cue / text (cm) | rhythm cue | rhythm text | known Hz | beat share cue / text (cue's own) |",
+                      "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
             for f in fams:
                 hz = f.get("known_hz")
                 hz_s = "-" if not hz else (f"{hz[0]:.2f}" if abs(hz[1] - hz[0]) < 1e-9 else f"{hz[0]:.2f}-{hz[1]:.2f}")
@@ -127,7 +129,7 @@ def render_markdown(store: dict) -> str:
                     f"{f['jd_cue']:.4f} | {f['jd_text']:.4f} | {_f(f['jd_ratio'])} | {_f(f['r_jitter'])} | "
                     f"{_f(f['r_fsr'])} | {f['pen_cue']:.2f} / {f['pen_text']:.2f} | "
                     f"{_share(f['rhythm_cue_hits'], f['rhythm_cue_total'])} | "
-                    f"{_share(f['rhythm_text_hits'], f['rhythm_text_total'])} | {hz_s} |")
+                    f"{_share(f['rhythm_text_hits'], f['rhythm_text_total'])} | {hz_s} | {_beat(f)} |")
         for part, reason in run.get("not_run", {}).items():
             lines.append(f"\n{part}: not run — {reason}")
         lo = run.get("loco", {})
@@ -146,6 +148,14 @@ def render_markdown(store: dict) -> str:
                                  f"{_f(f['jd_ratio'])} | {_f(f['r_jitter'])} | {_f(f['r_fsr'])} | "
                                  f"{_share(f['rhythm_cue_hits'], f['rhythm_cue_total'])} |")
     return "\n".join(lines) + "\n"
+
+
+def _beat(f: dict) -> str:
+    """The family's beat shares (``ood_protocol.generated_beat``); '-' where not periodic or not
+    measured (columns stored before session 9)."""
+    if "beat_cue" not in f:
+        return "-"
+    return f"{f['beat_cue']:.2f} / {f['beat_text']:.2f} ({f['beat_known']:.2f})"
 
 
 def clean(obj):

@@ -15,7 +15,7 @@ from anyact_runtime import sessions
 from anyact_runtime.cue.cue import Cue, normalized
 from anyact_runtime.cue.layout import whole_tokens
 from anyact_runtime.errors import AnyActError
-from anyact_runtime.geometry.metrics import compute_metrics, dominant_frequency
+from anyact_runtime.geometry.metrics import band_power_share, compute_metrics, dominant_frequency
 from anyact_runtime.geometry.projection import AugmentParams, project_cue
 from anyact_runtime.motion.features import FPS, features_to_motion
 
@@ -25,8 +25,10 @@ from .ood_protocol import (
     MAX_SECONDS,
     MIN_RHYTHM_HZ,
     NEUTRAL_PROMPT,
+    RHYTHM_TOL,
     family_stats,
     floor_penetration_cm,
+    generated_beat,
     generated_frequency,
     hdm05_family,
     rhythm_hit,
@@ -139,9 +141,11 @@ def evaluate_cue(gen: Generator, cue: Cue, prompt: str, seeds: list[int], known_
     frames = whole_tokens(len(cj))  # the generator crops the cue to whole tokens
     cj, cm = cj[:frames], cm[:frames]
     periodic = known_hz is not None and frames >= 2 * FPS / MIN_RHYTHM_HZ
+    # the cue's own beat strength (its 2D tracks), beside the generated motions' (generated_beat)
+    beat_known = band_power_share(cj.reshape(frames, -1), FPS, known_hz, RHYTHM_TOL) if periodic else None
     out = []
     for seed in seeds:
-        rec = {"seed": seed}
+        rec = {"seed": seed, **({"beat_known": beat_known} if periodic else {})}
         for side, joints in (("cue", gen.cue(prompt, cue, seed)), ("text", gen.text(prompt, frames, seed))):
             if len(joints) != frames:
                 raise RuntimeError(f"{side} motion has {len(joints)} frames, the cue {frames}")
@@ -154,6 +158,7 @@ def evaluate_cue(gen: Generator, cue: Cue, prompt: str, seeds: list[int], known_
                 hz = generated_frequency(joints, met["jd_min_view"])
                 rec[f"hz_{side}"] = hz
                 rec[f"rhythm_{side}"] = rhythm_hit(hz, known_hz)
+                rec[f"beat_{side}"] = generated_beat(joints, met["jd_min_view"], known_hz)
             else:
                 rec[f"rhythm_{side}"] = None
         out.append(rec)
