@@ -36,6 +36,7 @@ from ..models.generator import MaskTransformer, load_transformer
 from .train_generator import TokenSet, corrupt, masked_token_loss
 
 CUE_DROP = 0.1
+MIN_FAST_SHARE = 0.1  # keep_faithful judges only pairs with at least this share of fast motion
 GA_DROP = 0.3
 LAMBDA_O = 0.01
 LAMBDA_3D = 10.0
@@ -87,6 +88,26 @@ class ConditionSet(TokenSet):
             raise TrainingError(f"--source-share: no original take of source {source!r} in the pool")
         self.weighted_share = share
         return len(self.weighted)
+
+    def keep_faithful(self, fidelity: Path, min_keep: float, min_fast: float = MIN_FAST_SHARE) -> int:
+        """Random batches draw only from pairs whose tokens keep the cue's fast motion: drop every
+        take whose condition has at least ``min_fast`` of its power above 1 Hz and whose decoded
+        tokens keep less than ``min_keep`` of that power (``data.pair_fidelity``'s ``keep``, e.g.
+        a copy sped up beyond what the vocabulary can say). Returns the number of takes dropped."""
+        if not 0.0 < min_keep <= 1.0:
+            raise TrainingError(f"--min-beat-keep {min_keep}: must be within (0, 1]")
+        if not fidelity.is_file():
+            raise TrainingError(f"--min-beat-keep needs {fidelity}: run `python -m anyact_training.data.pair_fidelity "
+                                f"--tokens {fidelity.parent}`")
+        f = np.load(fidelity)
+        if list(f["names"]) != self.names:
+            raise TrainingError(f"{fidelity} was measured on another build than {fidelity.parent}/train.npz: rerun pair_fidelity")
+        bad = (f["fast"] >= min_fast) & (f["keep"] < min_keep)
+        before = len(self.pool)
+        self.pool = np.asarray([i for i in self.pool if not bad[i]], np.int64)
+        if hasattr(self, "weighted"):
+            self.weighted = np.asarray([i for i in self.weighted if not bad[i]], np.int64)
+        return before - len(self.pool)
 
     def _draw(self, rng, size: int) -> np.ndarray:
         share = getattr(self, "weighted_share", 0.0)
@@ -175,6 +196,9 @@ def main(argv=None) -> int:
     ap.add_argument("--source-share", type=float, default=0.0,
                     help="share of every batch drawn from the original takes of --source (0: uniform over the pool)")
     ap.add_argument("--source", default="bandai", help="the source --source-share weights")
+    ap.add_argument("--min-beat-keep", type=float, default=None,
+                    help="train only on pairs whose tokens keep at least this share of the cue's fast motion "
+                         "(<tokens>/fidelity.npz from anyact_training.data.pair_fidelity; default: all pairs)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -191,6 +215,9 @@ def main(argv=None) -> int:
     if args.source_share > 0:
         n = train.weight_source(args.source, args.source_share)
         print(f"{args.source_share:.0%} of every batch from the {n} original {args.source} takes", flush=True)
+    if args.min_beat_keep is not None:
+        n = train.keep_faithful(args.tokens / "fidelity.npz", args.min_beat_keep)
+        print(f"--min-beat-keep {args.min_beat_keep}: {n} train takes dropped, {len(train.pool)} left", flush=True)
     bundle = AdapterBundle(base, args.stage, args.ablation)
     if args.init_cue and not (out / "last.pt").exists():
         warm_start(bundle, base, args.init_cue, args.stage)
