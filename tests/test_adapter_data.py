@@ -270,7 +270,7 @@ def test_token_dialect_known_answers(setup, built, tmp_path):
     assert a["agree_with_first"] == b["agree_with_first"] == 1.0 and c["agree_with_first"] == 0.0
     assert a["base_ce"] == b["base_ce"] and np.isfinite(a["base_ce"]) and 0.0 <= a["base_acc"] <= 1.0
     assert a["decoder_mpjpe_mm"] == b["decoder_mpjpe_mm"] != c["decoder_mpjpe_mm"]
-    assert "| `" + str(other) in token_dialect.report(res, base / "base.json")
+    assert "| `" + str(other) in token_dialect.report(res, base / "base.json", "python -m anyact_training.eval.token_dialect")
     with pytest.raises(TrainingError, match="no val.npz"):
         token_dialect.measure([tmp_path / "nothing"], setup["processed"], base / "mask_transformer.onnx",
                               base / "decoder.onnx", limit=None)

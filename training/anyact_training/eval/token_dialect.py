@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -103,15 +104,19 @@ def measure(builds: list[Path], processed: Path, base_graph: Path, decoder_graph
     return {"rows": rows}
 
 
-def report(res: dict, base_card: Path) -> str:
-    card = json.loads(base_card.read_text()).get("training", {}).get("mask", {}).get("val", {}) if base_card.exists() else {}
+def report(res: dict, base_card: Path, command: str) -> str:
+    raw = json.loads(base_card.read_text()) if base_card.exists() else {}
+    card = raw.get("training", {}).get("mask", {}).get("val", {})
     lines = ["# Token dialect: are the adapters' target tokens the base's own?", "",
-             "Command: `python -m anyact_training.eval.token_dialect " + " ".join(f"--tokens {r['build']}" for r in res["rows"])
-             + " --out results/token_dialect.md`. Bandai val takes; module docstring for the definitions.", "",
+             f"Command: `{command}`. Base: `{base_card.parent}`. Bandai val takes; module docstring for the definitions.", "",
              "| tokens | encoder | base CE | base accuracy | shipped decoder MPJPE (mm) | base tokens equal to the first row's |",
              "|---|---|---|---|---|---|"]
-    if card:
-        lines.append(f"| session-2 tokens (base card, `models/base/base.json`) | runs/tokenizer (lost) | "
+    if card and "previous" in raw:  # a fine-tuned base (anyact_export.base_update): its card's val is its own build's
+        build = raw["training"]["mask"].get("args", {}).get("tokens", "?")
+        lines.append(f"| the fine-tune's own val (card `{base_card}`: {build}, all its sources) | | "
+                     f"{card['val_loss']:.3f} | {card['val_acc']:.3f} | | |")
+    elif card:
+        lines.append(f"| session-2 tokens (base card, `{base_card}`) | runs/tokenizer (lost) | "
                      f"{card['val_loss']:.3f} | {card['val_acc']:.3f} | | |")
     for r in res["rows"]:
         lines.append(f"| `{r['build']}` ({r['takes']} takes) | `{r['encoder']}` | {r['base_ce']:.3f} | {r['base_acc']:.3f} | "
@@ -130,7 +135,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     res = measure(args.tokens, args.data, args.base, args.decoder, args.limit)
-    text = report(res, args.base.with_name("base.json"))
+    command = "python -m anyact_training.eval.token_dialect " + " ".join(map(str, sys.argv[1:] if argv is None else argv))
+    text = report(res, args.base.with_name("base.json"), command)
     print(text)
     if args.out:
         args.out.write_text(text)
