@@ -89,8 +89,10 @@ def test_accuracy_on_valid_points(scene, tracked_2kf):
     assert median < 1.5
     assert within5 >= 0.9
     # hardly any point is carried far from the truth (known limit of the patch tracker: the
-    # backward track of the right wrist follows the banner's edge for a few frames, ~1% here)
-    assert (err >= 15.0).sum() <= 12
+    # backward track of the right wrist follows the banner's edge for a few frames, ~1% here; since
+    # the combination prefers a confident track to a masked joint, 4 more frames of it where the
+    # forward track turns weak behind the banner are reported from the wrong backward one: 13)
+    assert (err >= 15.0).sum() <= 14
     # and it does not get there by masking everything: most visible joints are tracked
     assert cue.mask[scene.visible].mean() >= 0.85
     for name in ("root", "head", "l_knee", "l_ankle", "r_knee", "r_ankle", "l_elbow"):
@@ -118,7 +120,7 @@ def test_out_of_frame_and_occluded_points_are_masked(scene, tracked_1kf, tracked
     for cue, _ in (tracked_1kf, tracked_2kf):
         assert not (cue.mask & ~scene.in_frame).any()          # never outside the image
         assert (cue.mask & ~scene.visible).sum() <= 10         # hardly ever while hidden (of 900)
-    assert (errors(tracked_2kf[0], scene)[tracked_2kf[0].mask] >= 15.0).sum() <= 12
+    assert (errors(tracked_2kf[0], scene)[tracked_2kf[0].mask] >= 15.0).sum() <= 14  # 13: test_accuracy_on_valid_points
     # known limit: from one keyframe, the right wrist re-acquired at the banner's edge can stay
     # there a while (about 40 of 870 joint-frames)
     assert (errors(tracked_1kf[0], scene)[tracked_1kf[0].mask] >= 15.0).mean() <= 0.06
@@ -211,6 +213,92 @@ def test_blending_weights_and_disagreement():
     fwd_ok[1, 0] = False
     _, mask = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
     assert not mask[1, 0]                       # neither track: masked, not interpolated
+
+
+def _two_tracks(n: int = 11):
+    """A root between keyframes 0 and ``n - 1`` (truth x = t, y = 0; tracking px = original px - 0.5)."""
+    frames = list(range(n))
+    kfs = [Keyframe(0, {"root": (0.5, 0.5)}), Keyframe(n - 1, {"root": (n - 0.5, 0.5)})]
+    truth = np.stack([np.arange(n, dtype=float), np.zeros(n)], axis=1)
+    fwd, bwd = np.zeros((n, 10, 2)), np.zeros((n, 10, 2))
+    fwd[:, 0] = bwd[:, 0] = truth
+    ok = np.zeros((n, 10), bool)
+    ok[:, 0] = True
+    arrive = {d: (np.zeros((n, 10, 2)), np.zeros((n, 10), bool)) for d in ("fwd", "bwd")}
+    return frames, kfs, truth, fwd, bwd, ok, arrive
+
+
+def test_switch_where_forward_and_backward_tracks_agree():
+    """The forward track jumps onto a distractor after frame 2 and stays there; the backward track is
+    right from frame 2 on (they meet there): halfway blending keeps the wrong forward track on frames
+    3-5, the agreement switch uses the backward one from the frame where the two met."""
+    frames, kfs, truth, fwd, bwd, ok, arrive = _two_tracks()
+    fwd[3:, 0, 1] += 40.0     # forward: on the distractor from frame 3 on
+    bwd[:2, 0, 1] -= 40.0     # backward: lost its way before frame 2
+    tracks = {"fwd": (fwd, ok), "bwd": (bwd, ok)}
+    old, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0)
+    assert old[3:6, 0, 1] == pytest.approx(40.5)                 # halfway: the nearer (forward) track, wrong
+    out, mask = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
+    assert mask[:, 0].all()
+    assert out[1:10, 0] == pytest.approx(truth[1:10] + 0.5)      # right on every frame
+    # tracks that never meet say nothing of where either went wrong: halfway, as before
+    fwd[2, 0, 1] += 40.0
+    bwd[2, 0, 1] -= 40.0
+    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
+    assert out[3:6, 0, 1] == pytest.approx(40.5) and out[6:10, 0] == pytest.approx(truth[6:10] + 0.5)
+    # ... unless one of them arrives on the other keyframe where the user clicked: that one is right all along
+    (ab, ab_ok) = arrive["bwd"]
+    ab[0, 0], ab_ok[0, 0] = truth[0], True
+    fwd[:, 0] = truth + [0.0, 40.0]
+    fwd[0, 0] = truth[0]
+    bwd[:, 0] = truth
+    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
+    assert out[1:10, 0] == pytest.approx(truth[1:10] + 0.5)
+
+
+def test_combined_confidence_from_agreement():
+    """Two tracks from two keyframes that meet are evidence of their own (confidence >= 0.6 x (1 -
+    distance / disagreement)); where they disagree and the chosen one is below ``min_conf``, the
+    confident other one is used instead of masking the joint."""
+    frames, kfs, truth, fwd, bwd, ok, _ = _two_tracks()
+    cf, cb = np.zeros((11, 10)), np.zeros((11, 10))
+    cf[:, 0] = cb[:, 0] = 0.05
+    cf[[0, 10], 0] = cb[[0, 10], 0] = 1.0
+    bwd[3, 0, 0] += 4.0       # 4 px apart: half the disagreement
+    tracks = {"fwd": (fwd, ok, cf), "bwd": (bwd, ok, cb)}
+    _, _, conf0 = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True)
+    assert conf0[5, 0] == pytest.approx(0.05)                       # without min_conf: the blend
+    _, _, conf = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, min_conf=0.1)
+    assert conf[5, 0] == pytest.approx(0.6) and conf[3, 0] == pytest.approx(0.3)
+    bwd[3, 0, 0] += 20.0      # apart; the nearer (forward) track is not confident, the backward one is
+    cb[3, 0] = 0.9
+    out0, _, conf0 = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True)
+    out, _, conf = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, min_conf=0.1)
+    assert conf0[3, 0] == pytest.approx(0.05) and out0[3, 0, 0] == pytest.approx(3.5)
+    assert conf[3, 0] == pytest.approx(0.9) and out[3, 0, 0] == pytest.approx(27.5)
+
+
+def test_lost_joint_is_placed_by_fresh_offsets_only():
+    """A lost joint coasts with the joints it was last seen beside, but only by offsets seen lately
+    (``offset_age``): a body changes shape, and an offset from long ago put a dog's head onto its hip
+    on the walkway clip. With a stale offset it coasts with the body's motion instead."""
+    from anyact_runtime.vfe.patch_tracker import PatchState, PatchTracker
+    rng = np.random.default_rng(0)
+    big = cv2.GaussianBlur(rng.integers(0, 255, (200, 260), dtype=np.uint8), (0, 0), 1.5)
+    img0, img1 = big[:160, 30:250].copy(), big[:160, 27:247].copy()   # the scene moves 3 px right
+    p = TrackerParams(reacquire=None, offset_age=10.0)
+    for age, want in ((2.0, [100.0 + 3.0, 60.0]), (50.0, [40.0 + 3.0, 120.0])):
+        lk = PatchTracker(p, img0.shape)
+        state = PatchState(np.full(10, 8.0))
+        for j, xy in ((0, (100.0, 80.0)), (1, (140.0, 80.0))):
+            lk.anchor(state, j, img0, np.array(xy))
+        state.coast[2] = [40.0, 120.0]       # lost, last seen here
+        state.off[2, [0, 1]] = [[0.0, -20.0], [-40.0, -20.0]]
+        state.off_age[2, [0, 1]] = age
+        lk.step(img0, img1, state, 1.0)
+        assert state.pts[0] == pytest.approx([103.0, 80.0], abs=0.3)
+        assert state.coast[2] == pytest.approx(want, abs=0.5)
+    lk.close()
 
 
 @pytest.mark.data

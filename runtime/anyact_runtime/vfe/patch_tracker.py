@@ -34,6 +34,7 @@ class PatchState(PointState):
         self.kf_score = np.ones(_NJ)
         self.confirm = np.zeros(_NJ, np.int64)
         self.off = np.full((_NJ, _NJ, 2), np.nan)   # joint a - joint b where both were last tracked
+        self.off_age = np.full((_NJ, _NJ), np.inf)  # ... how many frames ago
 
 
 class PatchTracker(PointTracker):
@@ -151,6 +152,10 @@ class PatchTracker(PointTracker):
 
     def anchor(self, state: PatchState, j: int, gray: np.ndarray, pt: np.ndarray) -> None:
         super().anchor(state, j, gray, pt)
+        # offsets to the joints clicked on the same keyframe (anchored just before): exact, and fresh
+        now = np.flatnonzero(state.alive & (state.age == 0) & (state.conf >= 1.0) & (np.arange(_NJ) != j))
+        state.off[j, now], state.off[now, j] = pt - state.pts[now], state.pts[now] - pt
+        state.off_age[j, now] = state.off_age[now, j] = 0.0
         state.conf[j] = 1.0
         state.coast[j] = pt
         state.lost_for[j] = 0
@@ -287,14 +292,16 @@ class PatchTracker(PointTracker):
         # lost points: coast with the body (or the dense flow) and search for them
         # offsets between confidently tracked joints: where a lost joint should be
         sure = state.alive & (state.conf >= 0.5)
+        state.off_age += gap
         if sure.sum() >= 2:
             si = np.flatnonzero(sure)
             state.off[np.ix_(si, si)] = state.pts[si, None] - state.pts[None, si]
+            state.off_age[np.ix_(si, si)] = 0.0
         body = np.median(moved[state.alive], axis=0) if state.alive.any() else None
 
         def from_others(j):
-            votes = [state.pts[k] + state.off[j, k] for k in np.flatnonzero(sure)
-                     if k != j and np.isfinite(state.off[j, k]).all()]
+            votes = [state.pts[k] + state.off[j, k] for k in np.flatnonzero(sure)   # offsets seen lately only:
+                     if k != j and state.off_age[j, k] <= p.offset_age]            # the body changes shape
             return np.median(np.array(votes), axis=0) if votes else None
 
         if idx.size:

@@ -24,7 +24,8 @@ class TrackerParams:
     ncc_search: int = 2           # the appearance test searches shifts of up to this many px
     ncc_threshold: float | None = 0.5   # lost below this best NCC with the keyframe (None: no test)
     ncc_drop: float | None = 0.2  # lost if NCC falls this far below its running average in one step
-    disagreement: float = 8.0     # forward/backward tracks farther apart: the nearer keyframe wins
+    disagreement: float = 8.0     # forward/backward tracks farther apart: one of them alone ...
+    agreement_switch: bool = True  # ... forward before the frame where they agree best, backward after (False: halfway)
     buffer_mb: float = 256.0      # RAM for the backward pass' frames; beyond it a temp file
     # ---- the patch tracker (method "patch"); "point" is the single-pixel tracker of issue 5 ----
     method: str = "patch"         # "patch" (median flow, dense fallback, re-acquisition) or "point"
@@ -44,6 +45,7 @@ class TrackerParams:
     patience: int = 2             # lost after more than this many weak frames in a row
     refresh: int = 2              # the recent template is refreshed every `refresh` confident steps ...
     refresh_min: float = 0.5      # ... where the keyframe template still matches this well (no drift)
+    offset_age: float = 10.0      # a lost or weak joint is placed by its offsets to the others seen at most this many frames ago
     reacquire: float | None = 0.8  # a lost point is re-acquired where the keyframe patch matches this well
     reacquire_radius: float = 0.12  # ... searched within this share of the short side of its coasting position
     min_confidence: float = 0.1   # joints below this confidence are masked

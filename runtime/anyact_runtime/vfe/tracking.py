@@ -27,9 +27,11 @@ Per clicked point, every step:
   (refreshed every ``refresh`` confident steps while the keyframe patch still matches
   ``refresh_min``): below ``patch_ncc`` or a sudden drop of ``patch_drop`` the joint is masked
   in that frame ("weak") and lost after ``patience`` weak frames in a row.
-* **Lost and recovered**: a lost point coasts with the median motion of the tracked points (or
-  the dense flow) and is searched for every frame (keyframe patch, every rotation,
-  ``cv2.matchTemplate`` around the coasting position); where it matches ``reacquire`` it is
+* **Lost and recovered**: a lost point coasts with the other joints by its offsets to them, if
+  seen at most ``offset_age`` frames ago (a body changes shape: older offsets put the walkway dog's
+  head onto its hip), else with the median motion of the tracked points (or the dense flow; a
+  weak point is moved by the same fresh offsets), and is searched for every frame (keyframe
+  patch, every rotation, ``cv2.matchTemplate`` around the coasting position); where it matches ``reacquire`` it is
   re-acquired (confirmed by the next ``patience`` steps before it counts again). A point that
   left the frame is searched for once its coasting position is back inside.
 * **Confidence** per joint and frame (``TrackStats.confidence``): feature share x appearance,
@@ -78,9 +80,17 @@ The single-pixel tracker (``method = "point"``, issue 5)
   the end) and a backward track (to the joint's previous keyframe or the start). Between two
   keyframes ``a < b`` of a joint, where both tracks are valid they are blended with weights by
   temporal distance, ``(b - t) / (b - a)`` for the forward and ``(t - a) / (b - a)`` for the
-  backward track; if they disagree by more than ``disagreement`` px the track from the nearer
-  keyframe is used alone. Only one valid: that one. Neither: masked. On a keyframe the user's
-  point is output as given.
+  backward track; if they disagree by more than ``disagreement`` px one of them is used alone:
+  with ``agreement_switch`` (issue 11) the forward track is used before the frame where
+  the two agree best and the backward one after it (a track that went wrong stays wrong, so where
+  both still agree is the last frame the forward track is known good and the first the backward
+  one is; that frame can be a keyframe: where the other pass arrived there before it was
+  re-anchored), provided they meet (within ``disagreement``) somewhere; tracks that never meet
+  use the track from the nearer keyframe. The patch tracker: where the chosen one is below
+  ``min_confidence`` and the other is not, the other. Only one valid: that one. Neither: masked.
+  On a keyframe the user's point is output as given. Confidence: the blend of the two, at least
+  ``0.6 * (1 - distance / disagreement)`` where they agree (two tracks from two keyframes that meet
+  are evidence of their own: on the reference clips every such joint was within PCK@0.1).
 
 Memory: the forward pass streams the video (two grey frames held, plus at most 8 decoded ahead:
 decoding and grey conversion run in a background thread, overlapping the tracking). The backward pass needs the
@@ -117,6 +127,7 @@ from .video import MAX_SECONDS, VideoInfo, check_stride, iter_frames, probe
 __all__ = ["TrackStats", "TrackingError", "track_keypoints"]
 
 _NJ = len(CUE_JOINT_NAMES)
+AGREEMENT_CONF = 0.6   # the confidence of a forward and a backward track that meet exactly (see _combine)
 
 
 class TrackingError(AnyActError):
@@ -240,6 +251,13 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     m = len(frames)
     tracks = {d: (np.full((m, _NJ, 2), np.nan), np.zeros((m, _NJ), bool), np.zeros((m, _NJ)))
               for d in ("fwd", "bwd")}
+    # where each pass arrived on a keyframe before it was re-anchored there (the other keyframe's check)
+    arrive = {d: (np.full((m, _NJ, 2), np.nan), np.zeros((m, _NJ), bool)) for d in ("fwd", "bwd")}
+
+    def arrival(d: str, state, pos: int) -> None:
+        if frames[pos] in kf_at:
+            ok = state.alive & (state.conf >= p.min_confidence) if patch else state.alive
+            arrive[d][0][pos], arrive[d][1][pos] = state.pts, ok
     lost_count = np.zeros(_NJ, np.int64)
     steps = 0
     buf = FrameBuffer(n_buf, (tsize[1], tsize[0]), p.buffer_mb * 2 ** 20)
@@ -257,6 +275,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                 if prev is not None:
                     lost_count += lk.step(prev, gray, state, frames[pos] - frames[pos - 1])
                     steps += 1
+                    arrival("fwd", state, pos)
                 anchor(state, pos, gray)
                 xy[pos], valid[pos] = state.pts, state.alive
                 cf[pos] = state.conf if patch else state.alive
@@ -271,6 +290,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                                     f"(the video ends after frame {frames[read - 1]})")
             frames, m = frames[:read], read
             tracks = {d: (a[:m], b[:m], c[:m]) for d, (a, b, c) in tracks.items()}
+            arrive = {d: (a[:m], b[:m]) for d, (a, b) in arrive.items()}
 
         # ---- backward pass: from the last keyframe down to the first frame, from the buffer ---
         recovered = state.recovered.copy() if patch else np.zeros(_NJ, np.int64)
@@ -281,6 +301,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
             if prev is not None:
                 lost_count += lk.step(prev, gray, state, frames[pos + 1] - frames[pos])
                 steps += 1
+                arrival("bwd", state, pos)
             anchor(state, pos, gray)
             xy[pos], valid[pos] = state.pts, state.alive
             cf[pos] = state.conf if patch else state.alive
@@ -294,7 +315,9 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         buf.close()
         getattr(lk, "close", lambda: None)()
 
-    joints, mask, conf = _combine(frames, kfs, tracks, p.disagreement, sx, sy, return_conf=True)
+    joints, mask, conf = _combine(frames, kfs, tracks, p.disagreement, sx, sy, return_conf=True,
+                                  arrive=arrive if p.agreement_switch else None,
+                                  min_conf=p.min_confidence if patch else None)
     if patch:
         mask &= conf >= p.min_confidence
     grid = np.array([(f - start_frame) % stride == 0 for f in frames])
@@ -324,10 +347,20 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
 
 
 def _combine(frames: list[int], kfs: list[Keyframe], tracks: dict, disagreement: float,
-             sx: float, sy: float, return_conf: bool = False):
+             sx: float, sy: float, return_conf: bool = False, arrive: dict | None = None,
+             min_conf: float | None = None):
     """Blend the forward and backward tracks (module docstring); returns original-pixel joints
     ``(M, 10, 2)`` and the mask ``(M, 10)`` over ``frames`` (and, with ``return_conf``, the
-    blended confidence ``(M, 10)``: 1 on keyframes; tracks given as ``(xy, ok)`` count 1 where ok)."""
+    blended confidence ``(M, 10)``: 1 on keyframes; tracks given as ``(xy, ok)`` count 1 where ok).
+
+    ``arrive`` (``{"fwd": (xy, ok), "bwd": (xy, ok)}``, tracking px, filled on keyframes: where each
+    pass got to before it was re-anchored there): where the two tracks disagree, the switch from
+    the forward to the backward track is put where they agree best (:func:`_switch_points`) instead of
+    halfway; None: halfway (the nearer keyframe's track). ``min_conf`` (the mask's confidence limit;
+    None: neither of these): where they disagree and the chosen track is below it but the other is
+    not, the other is used (a confident track rather than none); where they agree (within
+    ``disagreement``), two tracks from two keyframes meeting is evidence of its own: the confidence
+    is at least ``AGREEMENT_CONF * (1 - distance / disagreement)``."""
     fwd, fwd_ok = tracks["fwd"][:2]
     bwd, bwd_ok = tracks["bwd"][:2]
     cf = tracks["fwd"][2] if len(tracks["fwd"]) > 2 else fwd_ok.astype(float)
@@ -352,8 +385,14 @@ def _combine(frames: list[int], kfs: list[Keyframe], tracks: dict, disagreement:
     span = np.where(both, next_b - prev_a, 1.0)
     w_fwd = np.where(both, (next_b - t) / np.where(span > 0, span, 1.0), 1.0)[..., None]
     value = np.where(both[..., None], w_fwd * f + (1.0 - w_fwd) * b, np.where(fwd_ok[..., None], f, b))
-    apart = both & (np.linalg.norm(f - b, axis=-1) > disagreement)
+    gap = np.linalg.norm(f - b, axis=-1)
+    apart = both & (gap > disagreement)
     nearer_fwd = (t - prev_a) <= (next_b - t)
+    if arrive is not None:
+        nearer_fwd = _switch_points(frames, kfs, f, b, fwd_ok, bwd_ok, arrive, nearer_fwd, disagreement)
+    if min_conf is not None:  # the chosen one would be masked, the other not: the other
+        nearer_fwd = np.where(apart & nearer_fwd & (cf < min_conf) & (cb >= min_conf), False, nearer_fwd)
+        nearer_fwd = np.where(apart & ~nearer_fwd & (cb < min_conf) & (cf >= min_conf), True, nearer_fwd)
     value = np.where((apart & nearer_fwd)[..., None], f, value)
     value = np.where((apart & ~nearer_fwd)[..., None], b, value)
     out = np.stack([(value[..., 0] + 0.5) / sx, (value[..., 1] + 0.5) / sy], axis=-1)
@@ -363,5 +402,42 @@ def _combine(frames: list[int], kfs: list[Keyframe], tracks: dict, disagreement:
     wf = w_fwd[..., 0]
     conf = np.where(both, wf * cf + (1.0 - wf) * cb, np.where(fwd_ok, cf, np.where(bwd_ok, cb, 0.0)))
     conf = np.where(apart & nearer_fwd, cf, np.where(apart & ~nearer_fwd, cb, conf))
+    if min_conf is not None:
+        conf = np.where(both & ~apart, np.maximum(conf, AGREEMENT_CONF * (1.0 - gap / disagreement)), conf)
     conf = np.where(exact, 1.0, conf)
     return out, fwd_ok | bwd_ok | exact, conf
+
+
+def _switch_points(frames: list[int], kfs: list[Keyframe], f: np.ndarray, b: np.ndarray, fwd_ok: np.ndarray,
+                   bwd_ok: np.ndarray, arrive: dict, nearer_fwd: np.ndarray, disagreement: float) -> np.ndarray:
+    """Where the forward track (from keyframe ``a``) and the backward one (from ``b``) disagree, which
+    one to use: the forward track before the frame ``s`` where the two agree best, the backward one
+    after it (at ``s`` itself, the nearer keyframe's). A track that went wrong stays wrong, so the
+    frame where both still agree is the last one the forward track is known good and the first one
+    the backward track is. ``s`` can be a keyframe: how far the backward track arrived from the
+    point clicked on ``a`` (then it is used over the whole stretch) or the forward one from ``b``.
+    Only where the two meet (within ``disagreement``) somewhere: tracks that never meet say nothing of
+    where either went wrong, and keep ``nearer_fwd`` (halfway), as do frames outside two keyframes of a joint.
+    Returns ``use_fwd`` (M, 10)."""
+    pos_of = {fr: i for i, fr in enumerate(frames)}
+    use_fwd = nearer_fwd.copy()
+    (af, af_ok), (ab, ab_ok) = arrive["fwd"], arrive["bwd"]
+    for j, name in enumerate(CUE_JOINT_NAMES):
+        ks = sorted(pos_of[k.frame] for k in kfs if name in k.points)
+        for ia, ib in zip(ks[:-1], ks[1:]):
+            if ib - ia < 2:
+                continue
+            d = np.full(ib - ia + 1, np.inf)
+            both = fwd_ok[ia + 1:ib, j] & bwd_ok[ia + 1:ib, j]
+            d[1:-1] = np.where(both, np.linalg.norm(f[ia + 1:ib, j] - b[ia + 1:ib, j], axis=1), np.inf)
+            if ab_ok[ia, j] and fwd_ok[ia, j]:
+                d[0] = float(np.linalg.norm(ab[ia, j] - f[ia, j]))
+            if af_ok[ib, j] and bwd_ok[ib, j]:
+                d[-1] = float(np.linalg.norm(af[ib, j] - b[ib, j]))
+            if not (d <= disagreement).any():  # they never meet: no evidence where either went wrong
+                continue
+            mid = 0.5 * (len(d) - 1)
+            s = int(np.lexsort((np.abs(np.arange(len(d)) - mid), d))[0])  # best agreement; ties: nearest the middle
+            k = np.arange(1, len(d) - 1)
+            use_fwd[ia + 1:ib, j] = np.where(k == s, nearer_fwd[ia + 1:ib, j], k < s)
+    return use_fwd
