@@ -51,6 +51,7 @@ __all__ = [
     "compute_metrics",
     "dominant_frequency",
     "band_power_share",
+    "power_spectrum",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -494,19 +495,26 @@ def band_power_share(signal: np.ndarray, fps: float, hz: float, tol: float = 0.1
     return float(power[np.abs(freqs - hz) <= tol * hz].sum() / total)
 
 
-def _band_spectrum(signal, fps: float, min_hz: float, max_hz: float):
-    """(freqs, power) in ``[min_hz, max_hz]`` of the mean-removed, Hann-windowed channels summed."""
+def power_spectrum(signal: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """(freqs, power) of a motion signal ``(F, K)`` or ``(F,)``: the mean-removed, Hann-windowed
+    channels' power spectra summed, zero-padded to >= 1024 bins (the spectrum behind
+    :func:`dominant_frequency` and :func:`band_power_share`)."""
     x = np.asarray(signal, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
     fps = _check_fps(fps)
     if x.ndim != 2 or not np.isfinite(x).all():
         raise ValueError(f"signal must be a finite (F, K) array, got shape {x.shape}")
-    if x.shape[0] < 2 * fps / min_hz:
-        raise ValueError(f"signal of {x.shape[0]} frames is too short for {min_hz} Hz at {fps} fps")
     x = (x - x.mean(0)) * np.hanning(x.shape[0])[:, None]
-    n = max(1024, 1 << int(np.ceil(np.log2(x.shape[0]))))
-    power = (np.abs(np.fft.rfft(x, n=n, axis=0)) ** 2).sum(1)
-    freqs = np.fft.rfftfreq(n, 1.0 / fps)
+    n = max(1024, 1 << int(np.ceil(np.log2(max(x.shape[0], 1)))))
+    return np.fft.rfftfreq(n, 1.0 / fps), (np.abs(np.fft.rfft(x, n=n, axis=0)) ** 2).sum(1)
+
+
+def _band_spectrum(signal, fps: float, min_hz: float, max_hz: float):
+    """:func:`power_spectrum` in ``[min_hz, max_hz]``; the signal must span two periods of ``min_hz``."""
+    n = np.shape(signal)[0] if np.ndim(signal) else 0
+    if n < 2 * _check_fps(fps) / min_hz:
+        raise ValueError(f"signal of {n} frames is too short for {min_hz} Hz at {fps} fps")
+    freqs, power = power_spectrum(signal, fps)
     band = (freqs >= min_hz) & (freqs <= max_hz)
     return freqs[band], power[band]

@@ -30,6 +30,7 @@ import numpy as np
 
 from anyact_runtime.cue.cue import normalize_local_3d
 from anyact_runtime.cue.layout import LOCAL3D_DIM, NUM_CUE_JOINTS
+from anyact_runtime.geometry.metrics import power_spectrum
 from anyact_runtime.motion.features import FPS, features_to_motion
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES
 from anyact_runtime.sessions import session
@@ -43,13 +44,10 @@ MIN_POWER = 1e-6  # below this the condition has no fast motion to keep
 def fast_power(x: np.ndarray, fps: float = FPS, lo_hz: float = FAST_HZ) -> tuple[float, float]:
     """(power above ``lo_hz``, all power) of the mean-removed, Hann-windowed channels of ``x``
     (F, K), summed (takes shorter than 8 frames have none)."""
-    x = np.asarray(x, np.float64)
     if len(x) < 8:
         return 0.0, 0.0
-    x = (x - x.mean(0)) * np.hanning(len(x))[:, None]
-    n = max(1024, 1 << int(np.ceil(np.log2(len(x)))))
-    power = (np.abs(np.fft.rfft(x, n=n, axis=0)) ** 2).sum(1)
-    return float(power[np.fft.rfftfreq(n, 1.0 / fps) >= lo_hz].sum()), float(power.sum())
+    freqs, power = power_spectrum(x, fps)
+    return float(power[freqs >= lo_hz].sum()), float(power.sum())
 
 
 def pair_fidelity(decoded_joints: np.ndarray, local3d: np.ndarray) -> tuple[float, float, float]:
