@@ -12,10 +12,11 @@ residual transformer from a shipped graph (recovered exactly, models/recover.py)
 to fine-tune the frozen base on more motion:
 
     python -m anyact_training.stages.train_generator --stage mask --tokens data/adapter_s8 \
-        --init models/base/mask_transformer.onnx --out runs/mask_union --lr 1e-4 --steps 1500
- Conditioning: one of the take's four
-captions at random; with probability 0.1 the text is dropped (drop flag 1 -> the zero vector,
-the explicit unconditional embedding used by guidance).
+        --init models/base/mask_transformer.onnx --out runs/mask_union --lr 1e-4 --steps 2000
+
+(`make tune-base`). Conditioning: one of the take's four captions at random; with probability
+0.1 the text is dropped (drop flag 1 -> the zero vector, the explicit unconditional embedding used
+by guidance).
 """
 from __future__ import annotations
 
