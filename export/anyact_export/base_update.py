@@ -22,26 +22,14 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
-import onnxruntime as ort
 import torch
 
 from anyact_runtime.cards import BaseCard
 from anyact_runtime.resources import MODEL_KINDS
 from anyact_training.models.generator import MaskTransformer, ResidualTransformer, load_transformer
+from anyact_training.models.recover import check_parity
 
-from .generator import example_inputs, export_mask_graph, export_residual_graph
-
-
-def _parity(module, path: Path, feeds: dict) -> float:
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    ref = sess.run(None, {k: v.numpy() for k, v in feeds.items()})[0]
-    with torch.no_grad():
-        got = module(*feeds.values()).numpy()
-    err = float(np.abs(ref - got).max())
-    if not err <= 1e-4 * max(1.0, float(np.abs(got).max())):
-        raise RuntimeError(f"{path}: the graph differs from its checkpoint by {err:.3g}")
-    return err
+from .generator import export_mask_graph, export_residual_graph
 
 
 def _record(path: Path) -> dict:
@@ -68,10 +56,7 @@ def update_base(src: Path, out: Path, mask: Path | None, residual: Path | None, 
             raise ValueError(f"{ckpt}: its transformer config differs from {src / 'base' / 'base.json'}'s")
         path = base / f"{stage}_transformer.onnx"
         export(model, path)
-        tokens, text, drop, lengths, q = example_inputs(model.c)
-        feeds = ({"tokens": tokens[..., 0], "text": text, "drop": drop, "lengths": lengths} if stage == "mask" else
-                 {"tokens": tokens, "q": q, "text": text, "drop": drop, "lengths": lengths})
-        parity[stage] = _parity(model, path, feeds)
+        parity[stage] = check_parity(path, lambda *a, m=model: m(*a), stage, model.c)
         tuned[stage] = _record(Path(ckpt))
     card["previous"] = {"exported": card.get("exported"), "commit": card.get("commit"), "training": card["training"],
                         **({"previous": card["previous"]} if "previous" in card else {})}

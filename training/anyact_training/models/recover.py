@@ -209,12 +209,18 @@ def cue_adapter_from_onnx(path: Path, base: MaskTransformer, same_base: bool = T
 
 
 def check_parity(path: Path, fn, kind: str, c, tol: float = 1e-4) -> float:
-    """Run the shipped graph and the recovered torch module on the same random inputs."""
+    """Run a graph and a torch module (``fn``) on the same random inputs of ``kind`` ("mask", "cue",
+    "residual", "decoder"); returns the max abs difference or raises RecoveryError."""
     import onnxruntime as ort
     g = torch.Generator().manual_seed(7)
     if kind == "decoder":
         tokens = torch.randint(0, c.codebook_size, (2, 9, c.num_quantizers), generator=g)
         feeds = {"tokens": tokens}
+    elif kind == "residual":
+        b, n = 3, 9
+        feeds = {"tokens": torch.randint(0, c.num_codes, (b, n, c.num_quantizers), generator=g),
+                 "q": torch.tensor([1, 3, 5]).clamp(max=c.num_quantizers - 1), "text": torch.randn(b, c.text_dim, generator=g),
+                 "drop": torch.tensor([1.0, 0.0, 0.0]), "lengths": torch.tensor([n, n - 2, n])}
     else:
         b, n = 3, 9
         feeds = {"tokens": torch.randint(0, c.num_codes, (b, n), generator=g), "text": torch.randn(b, c.text_dim, generator=g),
@@ -240,16 +246,5 @@ def residual_transformer_from_onnx(path: Path, c: TransformerConfig | None = Non
     c = c or base_config(path.parent.parent)[0]
 
     model = _load(ResidualTransformer(c), export_residual_graph, path)
-    import onnxruntime as ort
-    g = torch.Generator().manual_seed(7)
-    b, n = 3, 9
-    feeds = {"tokens": torch.randint(0, c.num_codes, (b, n, c.num_quantizers), generator=g),
-             "q": torch.tensor([1, 3, 5]).clamp(max=c.num_quantizers - 1), "text": torch.randn(b, c.text_dim, generator=g),
-             "drop": torch.tensor([1.0, 0.0, 0.0]), "lengths": torch.tensor([n, n - 2, n])}
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    ref = sess.run(None, {k: v.numpy() for k, v in feeds.items()})[0]
-    with torch.no_grad():
-        err = float(np.abs(ref - model(*feeds.values()).numpy()).max())
-    if not err <= 1e-4 * max(1.0, float(np.abs(ref).max())):
-        raise RecoveryError(f"{path}: recovered residual transformer differs from the graph by {err:.3g}")
+    check_parity(path, lambda *a: model(*a), "residual", c)
     return model
