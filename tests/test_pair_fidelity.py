@@ -70,6 +70,18 @@ def test_min_beat_keep_drops_the_unfaithful_pairs(tmp_path):
     assert not ({1, 2} & set(draws))
 
 
+def test_max_beat_keep_drops_tokens_that_add_fast_motion(tmp_path):
+    s = _set()
+    f = tmp_path / "fidelity.npz"
+    # s0's tokens carry 3x its cue's fast motion; b1's 1.2x (kept); s1's 5x but the cue has almost none
+    np.savez(f, names=np.array(s.names), keep=np.array([1.0, 0.3, 3.0, 5.0, 1.2]), fast=np.array([0.2, 0.3, 0.6, 0.02, 0.2]))
+    assert s.keep_faithful(f, 0.5, max_keep=1.25) == 2
+    assert list(s.pool) == [0, 3, 4]
+    s = _set()
+    assert s.keep_faithful(f, None, max_keep=1.25) == 1  # the upper bound alone
+    assert list(s.pool) == [0, 1, 3, 4]
+
+
 def test_min_beat_keep_errors(tmp_path):
     with pytest.raises(TrainingError, match="run `python -m anyact_training.data.pair_fidelity"):
         _set().keep_faithful(tmp_path / "fidelity.npz", 0.5)
@@ -77,5 +89,7 @@ def test_min_beat_keep_errors(tmp_path):
     np.savez(f, names=np.array(["x"] * 5), keep=np.ones(5), fast=np.ones(5))
     with pytest.raises(TrainingError, match="another build"):
         _set().keep_faithful(f, 0.5)
+    with pytest.raises(TrainingError, match="must be at least 1"):
+        _set().keep_faithful(f, 0.5, max_keep=0.9)
     with pytest.raises(TrainingError, match="must be within"):
         _set().keep_faithful(f, 0.0)

@@ -89,20 +89,26 @@ class ConditionSet(TokenSet):
         self.weighted_share = share
         return len(self.weighted)
 
-    def keep_faithful(self, fidelity: Path, min_keep: float, min_fast: float = MIN_FAST_SHARE) -> int:
+    def keep_faithful(self, fidelity: Path, min_keep: float | None, min_fast: float = MIN_FAST_SHARE,
+                      max_keep: float | None = None) -> int:
         """Random batches draw only from pairs whose tokens keep the cue's fast motion: drop every
         take whose condition has at least ``min_fast`` of its power above 1 Hz and whose decoded
         tokens keep less than ``min_keep`` of that power (``data.pair_fidelity``'s ``keep``, e.g.
-        a copy sped up beyond what the vocabulary can say). Returns the number of takes dropped."""
-        if not 0.0 < min_keep <= 1.0:
+        a copy sped up beyond what the vocabulary can say) or, with ``max_keep``, more than
+        ``max_keep`` of it (tokens that add fast motion, e.g. jitter, the cue does not show).
+        Returns the number of takes dropped."""
+        if min_keep is not None and not 0.0 < min_keep <= 1.0:
             raise TrainingError(f"--min-beat-keep {min_keep}: must be within (0, 1]")
+        if max_keep is not None and not max_keep >= 1.0:
+            raise TrainingError(f"--max-beat-keep {max_keep}: must be at least 1")
         if not fidelity.is_file():
             raise TrainingError(f"--min-beat-keep needs {fidelity}: run `python -m anyact_training.data.pair_fidelity "
                                 f"--tokens {fidelity.parent}`")
         f = np.load(fidelity)
         if list(f["names"]) != self.names:
             raise TrainingError(f"{fidelity} was measured on another build than {fidelity.parent}/train.npz: rerun pair_fidelity")
-        bad = (f["fast"] >= min_fast) & (f["keep"] < min_keep)
+        lo, hi = (0.0 if min_keep is None else min_keep), (np.inf if max_keep is None else max_keep)
+        bad = (f["fast"] >= min_fast) & ((f["keep"] < lo) | (f["keep"] > hi))
         before = len(self.pool)
         self.pool = np.asarray([i for i in self.pool if not bad[i]], np.int64)
         if hasattr(self, "weighted"):
@@ -199,6 +205,9 @@ def main(argv=None) -> int:
     ap.add_argument("--min-beat-keep", type=float, default=None,
                     help="train only on pairs whose tokens keep at least this share of the cue's fast motion "
                          "(<tokens>/fidelity.npz from anyact_training.data.pair_fidelity; default: all pairs)")
+    ap.add_argument("--max-beat-keep", type=float, default=None,
+                    help="also drop the pairs whose tokens have more than this multiple of the cue's fast motion "
+                         "(tokens that add fast motion the cue does not show; default: no upper bound)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -215,9 +224,10 @@ def main(argv=None) -> int:
     if args.source_share > 0:
         n = train.weight_source(args.source, args.source_share)
         print(f"{args.source_share:.0%} of every batch from the {n} original {args.source} takes", flush=True)
-    if args.min_beat_keep is not None:
-        n = train.keep_faithful(args.tokens / "fidelity.npz", args.min_beat_keep)
-        print(f"--min-beat-keep {args.min_beat_keep}: {n} train takes dropped, {len(train.pool)} left", flush=True)
+    if args.min_beat_keep is not None or args.max_beat_keep is not None:
+        n = train.keep_faithful(args.tokens / "fidelity.npz", args.min_beat_keep, max_keep=args.max_beat_keep)
+        print(f"--min-beat-keep {args.min_beat_keep} --max-beat-keep {args.max_beat_keep}: {n} train takes dropped, "
+              f"{len(train.pool)} left", flush=True)
     bundle = AdapterBundle(base, args.stage, args.ablation)
     if args.init_cue and not (out / "last.pt").exists():
         warm_start(bundle, base, args.init_cue, args.stage)
