@@ -278,6 +278,46 @@ def test_combined_confidence_from_agreement():
     assert conf[3, 0] == pytest.approx(0.9) and out[3, 0, 0] == pytest.approx(27.5)
 
 
+def test_drift_corrected_blend_of_tracks_that_never_meet():
+    """Both tracks follow the true motion but drift linearly (a smooth surface sliding under the patch):
+    the forward one ends 30 px below the second click, the backward one 30 px above the first. They never
+    meet (30 px apart everywhere), so the nearer keyframe's track alone is up to 15 px off and jumps 30 px
+    halfway; with each track's drift taken out they coincide with the truth. A jump onto a distractor is
+    not a drift: the corrected tracks disagree there and the old rule stays."""
+    frames, kfs, truth, fwd, bwd, ok, arrive = _two_tracks()
+    t = np.arange(11, dtype=float)
+    fwd[:, 0, 1] += 3.0 * t             # 0 on frame 0, 30 on frame 10
+    bwd[:, 0, 1] -= 3.0 * (10 - t)      # -30 on frame 0, 0 on frame 10
+    (af, af_ok), (ab, ab_ok) = arrive["fwd"], arrive["bwd"]
+    af[10, 0], af_ok[10, 0] = fwd[10, 0], True   # where each arrived on the other keyframe
+    ab[0, 0], ab_ok[0, 0] = bwd[0, 0], True
+    fwd[10, 0], bwd[0, 0] = truth[10], truth[0]  # ... before it was re-anchored on the click
+    cf = np.where(ok, 0.05, 0.0)
+    cf[[0, 10], 0] = 1.0
+    tracks = {"fwd": (fwd, ok, cf), "bwd": (bwd, ok, cf.copy())}
+    old, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1)
+    assert old[5, 0, 1] == pytest.approx(15.5) and old[6, 0, 1] == pytest.approx(-11.5)   # the jump halfway
+    out, mask, conf = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, arrive=arrive,
+                               min_conf=0.1, drift=True)
+    assert mask[:, 0].all() and out[:, 0] == pytest.approx(truth + 0.5)
+    assert conf[1:10, 0] == pytest.approx(0.6)             # two tracks that agree, as for raw agreement
+    # not a drift: the forward track jumps 30 px on frame 5 (it arrives as far off as before)
+    fwd[:, 0, 1] = np.where(t >= 5, 30.0, 0.0)
+    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True)
+    old, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1)
+    assert out[4:7, 0] == pytest.approx(old[4:7, 0])       # corrected tracks 12-15 px apart: unchanged
+    # within the joint's feature patch they still count as agreeing (radius 16 px): the corrected blend
+    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True,
+                      radius=np.full(10, 16.0))
+    assert not out[4:7, 0] == pytest.approx(old[4:7, 0])
+    # tracks that meet somewhere (here: the backward one arrives on the first click): the agreement switch
+    ab[0, 0] = truth[0]
+    bwd[:, 0] = truth
+    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True,
+                      radius=np.full(10, 16.0))
+    assert out[1:10, 0] == pytest.approx(truth[1:10] + 0.5)
+
+
 def test_lost_joint_is_placed_by_fresh_offsets_only():
     """A lost joint coasts with the joints it was last seen beside, but only by offsets seen lately
     (``offset_age``): a body changes shape, and an offset from long ago put a dog's head onto its hip

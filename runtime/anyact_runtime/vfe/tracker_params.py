@@ -26,6 +26,7 @@ class TrackerParams:
     ncc_drop: float | None = 0.2  # lost if NCC falls this far below its running average in one step
     disagreement: float = 8.0     # forward/backward tracks farther apart: one of them alone ...
     agreement_switch: bool = True  # ... forward before the frame where they agree best, backward after (False: halfway)
+    drift_correction: bool = True  # ... unless they agree once each one's linear drift is taken out (within its patch radius)
     buffer_mb: float = 256.0      # RAM for the backward pass' frames; beyond it a temp file
     # ---- the patch tracker (method "patch"); "point" is the single-pixel tracker of issue 5 ----
     method: str = "patch"         # "patch" (median flow, dense fallback, re-acquisition) or "point"
