@@ -22,8 +22,9 @@ from anyact_runtime.geometry.camera import look_at_camera, project  # noqa: E402
 from anyact_runtime.motion.motion import Motion  # noqa: E402
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
 from anyact_runtime.testing.synthetic import fit_camera, procedural_figure, render_clip, render_motion  # noqa: E402
+from anyact_runtime.vfe.track_blend import combine_tracks  # noqa: E402
 from anyact_runtime.vfe.tracker_params import TrackerParams  # noqa: E402
-from anyact_runtime.vfe.tracking import TrackStats, _combine, track_keypoints  # noqa: E402
+from anyact_runtime.vfe.tracking import TrackStats, track_keypoints  # noqa: E402
 from anyact_runtime.vfe.video import VideoError  # noqa: E402
 from tests.conftest import SHARED  # noqa: E402
 
@@ -200,18 +201,18 @@ def test_blending_weights_and_disagreement():
     fwd_ok = np.zeros((3, 10), bool); bwd_ok = np.zeros((3, 10), bool)  # noqa: E702
     fwd[:, 0] = [[0, 0], [2, 0], [4, 0]]; bwd[:, 0] = [[6, 0], [6, 0], [10, 0]]  # noqa: E702
     fwd_ok[:, 0] = bwd_ok[:, 0] = True
-    out, mask = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    out, mask = combine_tracks(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
     assert mask[:, 0].all() and not mask[:, 1:].any()
     assert out[0, 0].tolist() == [0.5, 0.5] and out[2, 0].tolist() == [10.5, 0.5]  # keyframes exact
     assert out[1, 0, 0] == pytest.approx(0.5 * 2 + 0.5 * 6 + 0.5)                   # halfway: 50/50
     bwd[1, 0] = [12, 0]                                                             # 10 px apart
-    out, _ = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    out, _ = combine_tracks(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
     assert out[1, 0, 0] == pytest.approx(2.5)   # tie in distance: the forward track alone
     bwd_ok[1, 0] = False
-    out, mask = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    out, mask = combine_tracks(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
     assert mask[1, 0] and out[1, 0, 0] == pytest.approx(2.5)
     fwd_ok[1, 0] = False
-    _, mask = _combine(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
+    _, mask = combine_tracks(frames, kfs, {"fwd": (fwd, fwd_ok), "bwd": (bwd, bwd_ok)}, 8.0, 1.0, 1.0)
     assert not mask[1, 0]                       # neither track: masked, not interpolated
 
 
@@ -236,15 +237,15 @@ def test_switch_where_forward_and_backward_tracks_agree():
     fwd[3:, 0, 1] += 40.0     # forward: on the distractor from frame 3 on
     bwd[:2, 0, 1] -= 40.0     # backward: lost its way before frame 2
     tracks = {"fwd": (fwd, ok), "bwd": (bwd, ok)}
-    old, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0)
+    old, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0)
     assert old[3:6, 0, 1] == pytest.approx(40.5)                 # halfway: the nearer (forward) track, wrong
-    out, mask = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
+    out, mask = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
     assert mask[:, 0].all()
     assert out[1:10, 0] == pytest.approx(truth[1:10] + 0.5)      # right on every frame
     # tracks that never meet say nothing of where either went wrong: halfway, as before
     fwd[2, 0, 1] += 40.0
     bwd[2, 0, 1] -= 40.0
-    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
+    out, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
     assert out[3:6, 0, 1] == pytest.approx(40.5) and out[6:10, 0] == pytest.approx(truth[6:10] + 0.5)
     # ... unless one of them arrives on the other keyframe where the user clicked: that one is right all along
     (ab, ab_ok) = arrive["bwd"]
@@ -252,7 +253,7 @@ def test_switch_where_forward_and_backward_tracks_agree():
     fwd[:, 0] = truth + [0.0, 40.0]
     fwd[0, 0] = truth[0]
     bwd[:, 0] = truth
-    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
+    out, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive)
     assert out[1:10, 0] == pytest.approx(truth[1:10] + 0.5)
 
 
@@ -266,14 +267,14 @@ def test_combined_confidence_from_agreement():
     cf[[0, 10], 0] = cb[[0, 10], 0] = 1.0
     bwd[3, 0, 0] += 4.0       # 4 px apart: half the disagreement
     tracks = {"fwd": (fwd, ok, cf), "bwd": (bwd, ok, cb)}
-    _, _, conf0 = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True)
+    _, _, conf0 = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True)
     assert conf0[5, 0] == pytest.approx(0.05)                       # without min_conf: the blend
-    _, _, conf = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, min_conf=0.1)
+    _, _, conf = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, min_conf=0.1)
     assert conf[5, 0] == pytest.approx(0.6) and conf[3, 0] == pytest.approx(0.3)
     bwd[3, 0, 0] += 20.0      # apart; the nearer (forward) track is not confident, the backward one is
     cb[3, 0] = 0.9
-    out0, _, conf0 = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True)
-    out, _, conf = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, min_conf=0.1)
+    out0, _, conf0 = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True)
+    out, _, conf = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, min_conf=0.1)
     assert conf0[3, 0] == pytest.approx(0.05) and out0[3, 0, 0] == pytest.approx(3.5)
     assert conf[3, 0] == pytest.approx(0.9) and out[3, 0, 0] == pytest.approx(27.5)
 
@@ -295,25 +296,25 @@ def test_drift_corrected_blend_of_tracks_that_never_meet():
     cf = np.where(ok, 0.05, 0.0)
     cf[[0, 10], 0] = 1.0
     tracks = {"fwd": (fwd, ok, cf), "bwd": (bwd, ok, cf.copy())}
-    old, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1)
+    old, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1)
     assert old[5, 0, 1] == pytest.approx(15.5) and old[6, 0, 1] == pytest.approx(-11.5)   # the jump halfway
-    out, mask, conf = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, arrive=arrive,
+    out, mask, conf = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, return_conf=True, arrive=arrive,
                                min_conf=0.1, drift=True)
     assert mask[:, 0].all() and out[:, 0] == pytest.approx(truth + 0.5)
     assert conf[1:10, 0] == pytest.approx(0.6)             # two tracks that agree, as for raw agreement
     # not a drift: the forward track jumps 30 px on frame 5 (it arrives as far off as before)
     fwd[:, 0, 1] = np.where(t >= 5, 30.0, 0.0)
-    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True)
-    old, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1)
+    out, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True)
+    old, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1)
     assert out[4:7, 0] == pytest.approx(old[4:7, 0])       # corrected tracks 12-15 px apart: unchanged
     # within the joint's feature patch they still count as agreeing (radius 16 px): the corrected blend
-    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True,
+    out, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True,
                       radius=np.full(10, 16.0))
     assert not out[4:7, 0] == pytest.approx(old[4:7, 0])
     # tracks that meet somewhere (here: the backward one arrives on the first click): the agreement switch
     ab[0, 0] = truth[0]
     bwd[:, 0] = truth
-    out, _ = _combine(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True,
+    out, _ = combine_tracks(frames, kfs, tracks, 8.0, 1.0, 1.0, arrive=arrive, min_conf=0.1, drift=True,
                       radius=np.full(10, 16.0))
     assert out[1:10, 0] == pytest.approx(truth[1:10] + 0.5)
 
