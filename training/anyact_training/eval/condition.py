@@ -43,6 +43,7 @@ from ..common import FeatureSet
 from ..data.tokens import embed_texts
 from ..models.reference import reference_tokens
 from ..stages.train_adapters import AdapterBundle
+from .paired import describe, paired_difference
 
 METHODS = {
     "a": ("text-only base", None),
@@ -223,11 +224,19 @@ def main(argv=None) -> int:
         lines.append("\nCue + neutral prompt against text-only with the true caption (target <= 0.8): " + ", ".join(
             f"({k}) {summary[k]['jd_min'] / ref:.3f}" for k in summary if k not in ("gt", "a", "a_caption")
             and not k.startswith(("a+", "a_caption+"))))
+    paired = {}
+    if "b0" in rows:  # every other cue method against the shipped graph, take by take
+        for k in rows:
+            if k not in ("gt", "a", "a_caption", "b0") and not k.startswith(("a+", "a_caption+")) and "+" not in k:
+                paired[k] = paired_difference([r["jd_min"] for r in rows[k]], [r["jd_min"] for r in rows["b0"]])
+                lines.append("\nPaired over takes: " + describe(paired[k], k, "b0"))
     for m in missing:
         lines.append(f"\nMissing: {m}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
-    args.out.with_suffix(".json").write_text(json.dumps({"summary": summary, "trained": trained, "missing": missing}, indent=1))
+    per_take = {k: [r["jd_min"] for r in v] for k, v in rows.items()}
+    args.out.with_suffix(".json").write_text(json.dumps({"summary": summary, "trained": trained, "missing": missing,
+                                                         "paired_vs_b0": paired, "jd_min_per_take": per_take}, indent=1))
     print("\n".join(lines))
     return 0
 
