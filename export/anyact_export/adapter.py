@@ -72,6 +72,10 @@ def main(argv=None) -> int:
     ap.add_argument("--results", type=Path, default=Path("results/condition.json"),
                     help="make eval's numbers, copied into the card")
     ap.add_argument("--ood-results", type=Path, default=Path("results/condition_ood.json"), help="make eval-ood's numbers")
+    ap.add_argument("--recipe", default=None, help="the card's recipe (default: make train-adapter1/2's)")
+    ap.add_argument("--command", default="make export-condition", help="the card's command (how this graph was written)")
+    ap.add_argument("--ood-summary", type=Path, default=None,
+                    help="a JSON of out-of-distribution numbers for the card (instead of --ood-results' whole store)")
     args = ap.parse_args(argv)
     base = load_base(args.base)
     st = torch.load(args.adapter, map_location="cpu", weights_only=False)
@@ -83,7 +87,7 @@ def main(argv=None) -> int:
         old = read_card(old_card)
         previous = old.get("previous") if old.get("training", {}).get("val") == st["eval"] else {
             k: old[k] for k in ("name", "data", "recipe", "training", "evaluation") if k in old}
-    card = {"name": "AnyAct 2D local adapter (2D-LA) on the frozen base", "command": "make export-condition",
+    card = {"name": "AnyAct 2D local adapter (2D-LA) on the frozen base", "command": args.command,
             "data": "make data -> make adapter-data: the train split of Bandai-Namco Research Motion Dataset 1+2 "
                     "(CC BY-NC 4.0) + CMU subjects 1-7 (retargeted) + procedural families (anyact_training.synth.motion), "
                     "each take plus 2 motion-level augmented copies (time warp, smooth warp, mirror, recombination); "
@@ -95,9 +99,13 @@ def main(argv=None) -> int:
                       "lr 2e-4 cosine, cue dropout 0.1, 3D-GA input dropout 0.3, text dropout on cue rows 0.3 neutral "
                       "/ 0.2 empty",
             "training": {"steps": st["step"], "val": st["eval"], "config": st["config"]}}
+    if args.recipe:
+        card["recipe"] = args.recipe
     if args.results and args.results.exists():
         card["evaluation"] = {"command": "make eval", **json.loads(args.results.read_text())}
-    if args.ood_results and args.ood_results.exists():
+    if args.ood_summary:
+        card["evaluation_ood"] = {"command": "make eval-ood", **json.loads(args.ood_summary.read_text())}
+    elif args.ood_results and args.ood_results.exists():
         card["evaluation_ood"] = {"command": "make eval-ood", **json.loads(args.ood_results.read_text())}
     if previous:
         card["previous"] = previous
