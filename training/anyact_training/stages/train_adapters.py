@@ -102,8 +102,8 @@ class ConditionSet(TokenSet):
         if max_keep is not None and not max_keep >= 1.0:
             raise TrainingError(f"--max-beat-keep {max_keep}: must be at least 1")
         if not fidelity.is_file():
-            raise TrainingError(f"--min-beat-keep needs {fidelity}: run `python -m anyact_training.data.pair_fidelity "
-                                f"--tokens {fidelity.parent}`")
+            raise TrainingError(f"--min-beat-keep / --max-beat-keep need {fidelity}: run "
+                                f"`python -m anyact_training.data.pair_fidelity --tokens {fidelity.parent}`")
         f = np.load(fidelity)
         if list(f["names"]) != self.names:
             raise TrainingError(f"{fidelity} was measured on another build than {fidelity.parent}/train.npz: rerun pair_fidelity")
