@@ -34,7 +34,7 @@ def test_rvq_shapes_and_residual_refinement():
     for n in (1, 2, 3):  # each residual layer reduces the quantisation error
         part = idx.clone()
         part[..., n:] = -1
-        errs.append(float((m.rvq.decode_indices(part) - z).pow(2).mean()))
+        errs.append(float((m.rvq.decode_indices(part) - z).pow(2).mean().detach()))
     assert errs[0] > errs[1] > errs[2]
 
 
