@@ -70,7 +70,7 @@ def combine_tracks(frames: list[int], kfs: list[Keyframe], tracks: dict, disagre
     value = np.where((apart & ~nearer_fwd)[..., None], b, value)
     corrected = np.zeros((m, _NJ), bool)
     if arrive is not None and drift:
-        dvalue, dgap = _drift_corrected(frames, kfs, f, b, both, arrive, sx, sy, disagreement)
+        dvalue, dgap = _drift_corrected(frames, kfs, f, b, fwd_ok, bwd_ok, arrive, sx, sy, disagreement)
         # the corrected tracks agree: within the joint's feature patch (whose median motion both follow), at least
         # within ``disagreement``
         tol = np.maximum(disagreement, np.zeros(_NJ) if radius is None else np.asarray(radius, np.float64))
@@ -104,19 +104,12 @@ def _switch_points(frames: list[int], kfs: list[Keyframe], f: np.ndarray, b: np.
     Returns ``use_fwd`` (M, 10)."""
     pos_of = {fr: i for i, fr in enumerate(frames)}
     use_fwd = nearer_fwd.copy()
-    (af, af_ok), (ab, ab_ok) = arrive["fwd"], arrive["bwd"]
     for j, name in enumerate(CUE_JOINT_NAMES):
         ks = sorted(pos_of[k.frame] for k in kfs if name in k.points)
         for ia, ib in zip(ks[:-1], ks[1:]):
             if ib - ia < 2:
                 continue
-            d = np.full(ib - ia + 1, np.inf)
-            both = fwd_ok[ia + 1:ib, j] & bwd_ok[ia + 1:ib, j]
-            d[1:-1] = np.where(both, np.linalg.norm(f[ia + 1:ib, j] - b[ia + 1:ib, j], axis=1), np.inf)
-            if ab_ok[ia, j] and fwd_ok[ia, j]:
-                d[0] = float(np.linalg.norm(ab[ia, j] - f[ia, j]))
-            if af_ok[ib, j] and bwd_ok[ib, j]:
-                d[-1] = float(np.linalg.norm(af[ib, j] - b[ib, j]))
+            d = _meet_distances(j, ia, ib, f, b, fwd_ok, bwd_ok, arrive)
             if not (d <= disagreement).any():  # they never meet: no evidence where either went wrong
                 continue
             mid = 0.5 * (len(d) - 1)
@@ -126,8 +119,27 @@ def _switch_points(frames: list[int], kfs: list[Keyframe], f: np.ndarray, b: np.
     return use_fwd
 
 
-def _drift_corrected(frames: list[int], kfs: list[Keyframe], f: np.ndarray, b: np.ndarray, both: np.ndarray,
-                     arrive: dict, sx: float, sy: float, disagreement: float) -> tuple[np.ndarray, np.ndarray]:
+def _meet_distances(j: int, ia: int, ib: int, f: np.ndarray, b: np.ndarray, fwd_ok: np.ndarray, bwd_ok: np.ndarray,
+                    arrive: dict) -> np.ndarray:
+    """How far apart joint ``j``'s forward and backward tracks are over the stretch between its
+    keyframes at positions ``ia < ib`` (both ends included, ``ib - ia + 1`` values): between them
+    where both are valid, on ``a`` where the backward pass arrived against the forward track there,
+    on ``b`` the forward pass's arrival against the backward track; inf where not known. The
+    tracks "meet" where this is within ``disagreement``."""
+    (af, af_ok), (ab, ab_ok) = arrive["fwd"], arrive["bwd"]
+    d = np.full(ib - ia + 1, np.inf)
+    both = fwd_ok[ia + 1:ib, j] & bwd_ok[ia + 1:ib, j]
+    d[1:-1] = np.where(both, np.linalg.norm(f[ia + 1:ib, j] - b[ia + 1:ib, j], axis=1), np.inf)
+    if ab_ok[ia, j] and fwd_ok[ia, j]:
+        d[0] = float(np.linalg.norm(ab[ia, j] - f[ia, j]))
+    if af_ok[ib, j] and bwd_ok[ib, j]:
+        d[-1] = float(np.linalg.norm(af[ib, j] - b[ib, j]))
+    return d
+
+
+def _drift_corrected(frames: list[int], kfs: list[Keyframe], f: np.ndarray, b: np.ndarray, fwd_ok: np.ndarray,
+                     bwd_ok: np.ndarray, arrive: dict, sx: float, sy: float, disagreement: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Between two keyframes ``a < b`` of a joint, each track with its drift taken out: the forward
     track plus ``w * (click_b - where it arrived on b)``, the backward one plus ``(1 - w) * (click_a -
     where it arrived on a)``, ``w = (t - a) / (b - a)`` (a drift that grows linearly with the time since
@@ -141,15 +153,14 @@ def _drift_corrected(frames: list[int], kfs: list[Keyframe], f: np.ndarray, b: n
     computed: such a stretch, an end whose arrival is unknown, frames where not both tracks are valid)."""
     pos_of = {fr: i for i, fr in enumerate(frames)}
     value, gap = np.zeros_like(f), np.full(f.shape[:2], np.inf)
+    both = fwd_ok & bwd_ok
     (af, af_ok), (ab, ab_ok) = arrive["fwd"], arrive["bwd"]
     for j, name in enumerate(CUE_JOINT_NAMES):
         ks = sorted((pos_of[k.frame], k.points[name]) for k in kfs if name in k.points)
         for (ia, (xa, ya)), (ib, (xb, yb)) in zip(ks[:-1], ks[1:]):
             if ib - ia < 2 or not (af_ok[ib, j] and ab_ok[ia, j]):
                 continue
-            raw = np.linalg.norm(f[ia:ib + 1, j] - b[ia:ib + 1, j], axis=1)
-            raw[0], raw[-1] = np.linalg.norm(ab[ia, j] - f[ia, j]), np.linalg.norm(af[ib, j] - b[ib, j])
-            if (both[ia + 1:ib, j] & (raw[1:-1] <= disagreement)).any() or raw[0] <= disagreement or raw[-1] <= disagreement:
+            if (_meet_distances(j, ia, ib, f, b, fwd_ok, bwd_ok, arrive) <= disagreement).any():
                 continue  # they meet: the agreement switch's case
             w = ((np.asarray(frames[ia + 1:ib], np.float64) - frames[ia]) / (frames[ib] - frames[ia]))[:, None]
             fc = f[ia + 1:ib, j] + w * (np.array([xb * sx - 0.5, yb * sy - 0.5]) - af[ib, j])
