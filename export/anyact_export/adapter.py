@@ -71,11 +71,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("models/condition"))
     ap.add_argument("--results", type=Path, default=Path("results/condition.json"),
                     help="make eval's numbers, copied into the card")
-    ap.add_argument("--ood-results", type=Path, default=Path("results/condition_ood.json"), help="make eval-ood's numbers")
+    ap.add_argument("--ood-results", type=Path, default=Path("results/condition_ood.json"),
+                    help="make eval-ood's numbers (its whole store, or a JSON summary of the runs that matter)")
     ap.add_argument("--recipe", default=None, help="the card's recipe (default: make train-adapter1/2's)")
     ap.add_argument("--command", default="make export-condition", help="the card's command (how this graph was written)")
-    ap.add_argument("--ood-summary", type=Path, default=None,
-                    help="a JSON of out-of-distribution numbers for the card (instead of --ood-results' whole store)")
     args = ap.parse_args(argv)
     base = load_base(args.base)
     st = torch.load(args.adapter, map_location="cpu", weights_only=False)
@@ -103,9 +102,7 @@ def main(argv=None) -> int:
         card["recipe"] = args.recipe
     if args.results and args.results.exists():
         card["evaluation"] = {"command": "make eval", **json.loads(args.results.read_text())}
-    if args.ood_summary:
-        card["evaluation_ood"] = {"command": "make eval-ood", **json.loads(args.ood_summary.read_text())}
-    elif args.ood_results and args.ood_results.exists():
+    if args.ood_results and args.ood_results.exists():
         card["evaluation_ood"] = {"command": "make eval-ood", **json.loads(args.ood_results.read_text())}
     if previous:
         card["previous"] = previous

@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     paired = {}
     if "b0" in rows:  # every other cue method against the shipped graph, take by take
         for k in rows:
-            if k not in ("gt", "a", "a_caption", "b0") and not k.startswith(("a+", "a_caption+")) and "+" not in k:
+            if k not in ("gt", "a", "a_caption", "b0") and "+" not in k:  # the learned rows (no post-process)
                 paired[k] = paired_difference([r["jd_min"] for r in rows[k]], [r["jd_min"] for r in rows["b0"]])
                 lines.append("\nPaired over takes: " + describe(paired[k], k, "b0"))
     for m in missing:
