@@ -221,6 +221,9 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
         given = list(stats.given)
         if stats.root_estimated is not None:
             res["root_estimated_share"] = round(float(stats.root_estimated.mean()), 3)
+        if stats.interpolated:
+            cells = stats.num_frames * max(len(stats.given), 1)
+            res["interpolated_share"] = round(sum(stats.interpolated.values()) / cells, 3)
         if reanchor:
             from .anchor import reanchor_clip
             cue, res["reanchor"] = reanchor_clip(video, cue, stats.confidence, kfs, info, first, stop, stride,

@@ -1,7 +1,8 @@
 """The blend of a joint's forward and backward tracks between keyframes (path A of the video
 feature extractor; the rule is described in :mod:`anyact_runtime.vfe.tracking`'s docstring,
 "Forward and backward"): the agreement switch, the drift-corrected blend of tracks that never
-meet, the confident-track choice, and the blended confidence."""
+meet, the confident-track choice, the blended confidence, and the filling of short gaps between
+two keyframes (:func:`fill_gaps`)."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 from ..cue.keypoints import Keyframe
 from ..motion.skeleton import CUE_JOINT_NAMES
 
-__all__ = ["AGREEMENT_CONF", "combine_tracks"]
+__all__ = ["AGREEMENT_CONF", "combine_tracks", "fill_gaps"]
 
 _NJ = len(CUE_JOINT_NAMES)
 AGREEMENT_CONF = 0.6   # the confidence of a forward and a backward track that meet exactly (see combine_tracks)
@@ -168,3 +169,37 @@ def _drift_corrected(frames: list[int], kfs: list[Keyframe], f: np.ndarray, b: n
             value[ia + 1:ib, j] = (1.0 - w) * fc + w * bc
             gap[ia + 1:ib, j] = np.where(both[ia + 1:ib, j], np.linalg.norm(fc - bc, axis=1), np.inf)
     return value, gap
+
+
+def fill_gaps(frames: list[int], kfs: list[Keyframe], joints: np.ndarray, mask: np.ndarray, conf: np.ndarray,
+              max_span: float, fill_conf: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Between two keyframes of a joint at most ``max_span`` frames apart, each run of frames where
+    it is masked is placed on the straight line, in time, between where it was seen last before the
+    run and first after it (a tracked position or the click itself), with confidence ``fill_conf``.
+    Both ends are known inside one keyframe stretch, so this interpolates and never extrapolates;
+    runs outside two keyframes of the joint, or between keyframes farther apart, stay masked.
+    ``joints`` (M, 10, 2), ``mask`` / ``conf`` (M, 10) over ``frames``; returns them filled and
+    ``filled`` (M, 10), the entries that were."""
+    joints, mask, conf = joints.copy(), mask.copy(), conf.copy()
+    filled = np.zeros(mask.shape, bool)
+    pos_of = {fr: i for i, fr in enumerate(frames)}
+    t = np.asarray(frames, np.float64)
+    for j, name in enumerate(CUE_JOINT_NAMES):
+        ks = sorted(pos_of[k.frame] for k in kfs if name in k.points)
+        for ia, ib in zip(ks[:-1], ks[1:]):
+            if frames[ib] - frames[ia] > max_span:
+                continue
+            i = ia + 1
+            while i < ib:
+                if mask[i, j]:
+                    i += 1
+                    continue
+                e = i
+                while not mask[e, j]:  # the keyframe ib is valid: the run ends before it
+                    e += 1
+                lo, hi = i - 1, e  # the valid frames around the run i..e-1
+                w = ((t[i:e] - t[lo]) / (t[hi] - t[lo]))[:, None]
+                joints[i:e, j] = (1.0 - w) * joints[lo, j] + w * joints[hi, j]
+                mask[i:e, j], conf[i:e, j], filled[i:e, j] = True, fill_conf, True
+                i = e
+    return joints, mask, conf, filled

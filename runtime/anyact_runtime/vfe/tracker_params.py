@@ -50,6 +50,7 @@ class TrackerParams:
     reacquire: float | None = 0.8  # a lost point is re-acquired where the keyframe patch matches this well
     reacquire_radius: float = 0.12  # ... searched within this share of the short side of its coasting position
     min_confidence: float = 0.1   # joints below this confidence are masked
+    gap_fill_seconds: float | None = 1.0  # lost between two of its keyframes at most this far apart: interpolated (None: never)
     root_fallback: bool = True    # estimate a lost root from the other joints' tracks
 
     def __post_init__(self) -> None:
@@ -61,6 +62,8 @@ class TrackerParams:
             raise ValueError(f"need 0 <= pred_level <= max_level <= 8, got {self.pred_level}, {self.max_level}")
         if self.max_short_side is not None and self.max_short_side < 32:
             raise ValueError(f"max_short_side must be >= 32 or None, got {self.max_short_side}")
+        if self.gap_fill_seconds is not None and not self.gap_fill_seconds >= 0:
+            raise ValueError(f"gap_fill_seconds must be >= 0 or None, got {self.gap_fill_seconds}")
         if self.method not in ("patch", "point"):
             raise ValueError(f"method must be 'patch' or 'point', got {self.method!r}")
         if self.patch_grid < 2 or self.min_good < 1:

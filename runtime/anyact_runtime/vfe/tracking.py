@@ -36,6 +36,12 @@ Per clicked point, every step:
   left the frame is searched for once its coasting position is back inside.
 * **Confidence** per joint and frame (``TrackStats.confidence``): feature share x appearance,
   blended like the positions; joints below ``min_confidence`` are masked.
+* **Gaps between close keyframes** (``gap_fill_seconds``, 1 s; session 11): a joint still masked
+  between two of its keyframes at most that far apart is placed on the straight line, in time,
+  between where it was last and next seen (a tracked frame or the click), with confidence
+  ``min_confidence`` (``TrackStats.interpolated`` counts them). Both ends are known, so this
+  interpolates and never extrapolates; with 1-s keyframes on the reference clips it lifts the squats
+  from 0.862 to 0.992 PCK (masked elbows and wrists) and the cockatoo from 0.833 to 0.917.
 * **Root fallback** (``root_fallback``): where the root is masked but other joints are tracked,
   it is estimated from them (each joint's offset to the root at the nearest frame where both
   were tracked; ``TrackStats.root_estimated``), so the cue's normalisation, which blanks every
@@ -75,7 +81,8 @@ The single-pixel tracker (``method = "point"``, issue 5)
   ``ncc_threshold``, or a sudden drop of more than ``ncc_drop`` below its running average
   (catches a point being covered, which LK would happily follow onto the occluder).
   A lost point is **never fabricated**: it stays masked until a keyframe that gives this joint
-  re-anchors it.
+  re-anchors it (or, between two keyframes at most ``gap_fill_seconds`` apart, it is interpolated
+  as above).
 * **Several keyframes**: every keyframe starts a forward track (to the joint's next keyframe or
   the end) and a backward track (to the joint's previous keyframe or the start). Between two
   keyframes ``a < b`` of a joint, where both tracks are valid they are blended with weights by
@@ -124,7 +131,7 @@ from ..motion.skeleton import CUE_JOINT_NAMES
 from .patch_tracker import PatchState, PatchTracker, patch_radius
 from .point_tracker import PointState, PointTracker
 from .root_fallback import root_fallback
-from .track_blend import combine_tracks
+from .track_blend import combine_tracks, fill_gaps
 from .track_frames import FrameBuffer, prefetch, prepare_gray
 from .tracker_params import TrackerParams
 from .video import MAX_SECONDS, VideoInfo, check_stride, iter_frames, probe
@@ -165,6 +172,7 @@ class TrackStats:
     confidence: np.ndarray | None = None       # (N, 10) per output frame and joint, 0 where masked
     root_estimated: np.ndarray | None = None   # (N,) frames whose root comes from the other joints
     recovered: dict | None = None              # per joint, how often a lost track was re-acquired
+    interpolated: dict | None = None           # per joint, output frames placed between two keyframes (gap_fill_seconds)
     method: str = "patch"
 
     @property
@@ -325,8 +333,12 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                                   drift=p.drift_correction, radius=radius if patch else None)
     if patch:
         mask &= conf >= p.min_confidence
+    filled = np.zeros(mask.shape, bool)
+    if p.gap_fill_seconds is not None:
+        joints, mask, conf, filled = fill_gaps(frames, kfs, joints, mask, conf, round(p.gap_fill_seconds * info.fps),
+                                               p.min_confidence)
     grid = np.array([(f - start_frame) % stride == 0 for f in frames])
-    joints, mask, conf = joints[grid], mask[grid], conf[grid]
+    joints, mask, conf, filled = joints[grid], mask[grid], conf[grid], filled[grid]
     est = np.zeros(len(joints), bool)
     if patch and p.root_fallback:
         joints, mask, conf, est = root_fallback(joints, mask, conf, info.fps / stride)
@@ -347,5 +359,6 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         num_frames=cue.num_frames, steps=steps, seconds=seconds,
         fps=cue.num_frames / seconds if seconds > 0 else float("inf"), scale=float(sx),
         buffer=buffer_kind, keyframes=len(kfs), confidence=conf.astype(np.float32), root_estimated=est,
-        recovered={nm: int(recovered[j]) for j, nm in enumerate(CUE_JOINT_NAMES)}, method=p.method)
+        recovered={nm: int(recovered[j]) for j, nm in enumerate(CUE_JOINT_NAMES)}, method=p.method,
+        interpolated={nm: int(filled[:, j].sum()) for j, nm in enumerate(CUE_JOINT_NAMES)})
     return cue, stats
