@@ -299,3 +299,22 @@ def test_cli_candidates_json_end_to_end(tmp_path, cue3s, capsys):
     assert "candidates must be an integer in 1..16" in capsys.readouterr().err
     assert main(["generate", "--text", "walk", "--seconds", "2", "--candidates", "2", "-o", str(out)]) == 2
     assert "needs a cue" in capsys.readouterr().err
+
+
+@shipped
+def test_cli_cue_first_guidance(tmp_path, cue3s):
+    """--cue-first changes the guided motion (the other row order), is deterministic, and is
+    generate(cue_first=True); a non-boolean cue_first is refused."""
+    from anyact_runtime.cli import main
+    from anyact_runtime.generation.generator import generate
+    cue_path = tmp_path / "cue.npz"
+    cue3s.save(cue_path)
+    base = ["generate", "--cue", str(cue_path), "--text", "a person moves", "--seed", "2", "--refine", "0"]
+    assert main(base + ["-o", str(tmp_path / "text_first.bvh")]) == 0
+    assert main(base + ["--cue-first", "-o", str(tmp_path / "cue_first.bvh")]) == 0
+    a = (tmp_path / "cue_first.bvh").read_bytes()
+    assert a != (tmp_path / "text_first.bvh").read_bytes()
+    generate(text="a person moves", cue=str(cue_path), seed=2, refine=0, cue_first=True).save_bvh(tmp_path / "api.bvh")
+    assert (tmp_path / "api.bvh").read_bytes() == a
+    with pytest.raises(AnyActError, match="cue_first must be true or false"):
+        generate(text="a person moves", cue=str(cue_path), seed=2, cue_first="yes")

@@ -69,6 +69,17 @@ def test_three_row_loop_matches_torch_reference(tiny, seed, n_tokens):
     np.testing.assert_array_equal(ours, ref)
     plain = gen.sample_tokens(text_vec, n_tokens, feeder(), SampleOptions())
     assert (plain != ours).any()  # the cue changes the result
+    # cue-first guidance (rows u, uc, tc): the same loop and the torch reference agree too, and it is another result
+    first = gen.sample_tokens_cue(text_vec, cue_feat, feeder(), SampleOptions(cond_scale=4.0, cue_scale=2.0, cue_first=True))
+    ref = reference_tokens(mask, res, text_vec, n_tokens, feeder(), cond_scale=4.0, adapter=ad, cue=cue_feat, cue_scale=2.0,
+                           cue_first=True)
+    np.testing.assert_array_equal(first, ref)
+    ids = ours[None, :, 0]
+    a = gen.guided_cue_logits(ids, text_vec, cue_feat, SampleOptions(cond_scale=4.0, cue_scale=2.0))
+    b = gen.guided_cue_logits(ids, text_vec, cue_feat, SampleOptions(cond_scale=4.0, cue_scale=2.0, cue_first=True))
+    u, t, tc = gen.cue_rows(ids, text_vec, cue_feat)
+    np.testing.assert_allclose(a, u + 4 * (t - u) + 2 * (tc - t), atol=1e-5)
+    assert np.abs(a - b).max() > 1e-3  # another combination of other rows
 
 
 def test_cue_sets_length_and_limits(tiny):

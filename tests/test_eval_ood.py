@@ -201,6 +201,20 @@ def test_quick_run_writes_md_and_json_and_keeps_an_earlier_label(tmp_path):
     assert list(store["runs"]) == ["before", "after"] and store["runs"]["before"]["seeds"] == [2000]
 
 
+def test_guidance_options_reach_the_cue_generations_only(tmp_path):
+    """--cue-scale / --cond-scale change the cue-guided motions (and are recorded), not the text-only
+    reference, which keeps the runtime's defaults."""
+    out = tmp_path / "ood.md"
+    base = ["--quick", "--parts", "authored", "--families", "hops", "--out", str(out)]
+    assert E.main(base + ["--label", "default"], log=lambda m: None) == 0
+    assert E.main(base + ["--label", "tc", "--cue-scale", "1", "--cond-scale", "1"], log=lambda m: None) == 0
+    runs = json.loads(out.with_suffix(".json").read_text())["runs"]
+    assert runs["default"]["options"] == {} and runs["tc"]["options"] == {"cue_scale": 1.0, "cond_scale": 1.0}
+    d, t = runs["default"]["families"][0], runs["tc"]["families"][0]
+    assert t["jd_text"] == d["jd_text"] and t["jd_cue"] != d["jd_cue"]
+    assert "cue_scale=1.0, cond_scale=1.0" in out.read_text()
+
+
 def test_hdm05_part_with_a_fake_reader(tmp_path):
     """Until anyact_training.data.ood_data exists: takes shaped like load_hdm05's (name, cls, actor,
     motion at 20 fps on our skeleton), here short generated motions."""
@@ -255,6 +269,7 @@ def test_eval_ood_does_not_import_torch():
     (["--parts", "hdm05", "--families", "hops"], "names no HDM05 family"),
     (["--threads", "0"], "threads must be >= 1"),
     (["--cue-scale", "nan"], "--cue-scale must be"),
+    (["--cond-scale", "-1"], "--cond-scale must be"),
 ])
 def test_bad_arguments_give_clear_errors(argv, message, capsys):
     with pytest.raises(SystemExit) as e:

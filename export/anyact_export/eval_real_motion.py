@@ -72,11 +72,14 @@ def _stats(xs) -> dict:
 
 
 def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: float = 10.0, clips=None,
-             log=print, graph: Path | None = None, cue_scale: float | None = None) -> dict:
+             log=print, graph: Path | None = None, cue_scale: float | None = None,
+             cond_scale: float | None = None, cue_first: bool = False) -> dict:
     """Every clip of the reference set found under ``shared`` (or those in ``clips``); ``graph``: a
     cue graph's folder to generate with instead of the shipped ``models/condition``; ``cue_scale``:
     the cue rows' guidance scale (None: the runtime's default)."""
-    scale = {} if cue_scale is None else {"cue_scale": float(cue_scale)}
+    scale = {k: float(v) for k, v in (("cue_scale", cue_scale), ("cond_scale", cond_scale)) if v is not None}
+    if cue_first:
+        scale["cue_first"] = True
     from anyact_runtime.cue.cue import resample_cue
     from anyact_runtime.generation.generator import default_generator, generate
     from anyact_runtime.geometry.metrics import jd_min, jitter
@@ -188,17 +191,21 @@ def main(argv=None) -> int:
     ap.add_argument("--graph", type=Path, default=None, help="a cue graph's folder (default: models/condition)")
     ap.add_argument("--label", default=None, help="what --graph is, for the title")
     ap.add_argument("--cue-scale", type=float, default=None, help="cue guidance scale of the cue rows (default: the runtime's)")
+    ap.add_argument("--cond-scale", type=float, default=None, help="text guidance scale of the cue rows (default: the runtime's)")
+    ap.add_argument("--cue-first", action="store_true", help="cue-first guidance of the cue rows (generate(cue_first=True))")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         raise SystemExit("--seeds must be at least 1")
     res = evaluate(Path(args.shared), args.seeds, args.prompt, args.max_seconds, args.clip, graph=args.graph,
-                   cue_scale=args.cue_scale)
+                   cue_scale=args.cue_scale, cond_scale=args.cond_scale, cue_first=args.cue_first)
     if not res:
         raise SystemExit(f"no reference clip under {Path(args.shared) / 'data' / 'videos'}")
-    plain = args.prompt == NEUTRAL and args.seeds == 3 and args.graph is None and args.cue_scale is None
+    plain = (args.prompt == NEUTRAL and args.seeds == 3 and args.graph is None and args.cue_scale is None
+             and args.cond_scale is None and not args.cue_first)
     cmd = "make eval-real-motion" if plain else \
         f"python -m anyact_export.eval_real_motion --seeds {args.seeds} --prompt {args.prompt!r}" + \
-        (f" --graph {args.graph}" if args.graph else "") + (f" --cue-scale {args.cue_scale:g}" if args.cue_scale else "")
+        (f" --graph {args.graph}" if args.graph else "") + (f" --cue-scale {args.cue_scale:g}" if args.cue_scale else "") + \
+        (f" --cond-scale {args.cond_scale:g}" if args.cond_scale is not None else "") + (" --cue-first" if args.cue_first else "")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     label = args.label or (f"cue graph {args.graph}" if args.graph else "shipped graphs") + \
         (f", cue scale {args.cue_scale:g}" if args.cue_scale is not None else "")

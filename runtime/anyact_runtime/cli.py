@@ -126,7 +126,7 @@ def cmd_generate(args) -> dict:
                       start=args.start, end=args.end, allow_sparse=args.allow_sparse, reanchor=args.reanchor,
                       progress=_progress(args), steps=args.steps, cond_scale=args.cond_scale,
                       cue_scale=args.cue_scale, temperature=args.temperature, candidates=args.candidates, refine=args.refine,
-                      cleanup=args.cleanup,
+                      cleanup=args.cleanup, cue_first=args.cue_first,
                       jump_height=args.jump_height, arm_spread=args.arm_spread, path=path)
     motion.save_bvh(args.output)
     res = {"output": str(args.output), "frames": motion.num_frames, "fps": motion.fps, "seconds": round(motion.seconds, 3),
@@ -217,6 +217,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a cue .npz (from `anyact cue` or your own): the motion reenacts it; its length sets the motion's")
     g.add_argument("--cond-scale", type=float, default=4.0, help="text guidance scale")
     g.add_argument("--cue-scale", type=float, default=2.0, help="cue guidance scale (with --cue or --video)")
+    g.add_argument("--cue-first", action="store_true",
+                   help="with --cue or --video: cue-first guidance, u + cue_scale (uc - u) + cond_scale (tc - uc) "
+                        "(uc: the cue without text) instead of the method's text-first order; better with a generic "
+                        "prompt, worse with a descriptive one (README, issue 10, session 11)")
     g.add_argument("--temperature", type=float, default=1.0)
     g.add_argument("--refine", type=float, default=None,
                    help="cue-fit refinement strength 0..1 (with --cue or --video; default 1): after generation, "

@@ -199,6 +199,23 @@ class BaseGenerator:
         rows = rows.reshape(kc, 3, n, -1)
         return rows[:, 0], rows[:, 1], rows[:, 2]
 
+    def guided_cue_logits(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray, opts: SampleOptions,
+                          split: bool | None = None) -> np.ndarray:
+        """The base layer's guided logits of K sequences `ids` (K, N) -> (K, N, C): u + cond_scale
+        (t - u) + cue_scale (tc - t) (text first, the method's), or with ``opts.cue_first`` u +
+        cue_scale (uc - u) + cond_scale (tc - uc), uc the cue without text (one three-row run)."""
+        s1, s2 = np.float32(opts.cond_scale), np.float32(opts.cue_scale)
+        if opts.cue_first:
+            self._need_cue()
+            ids = np.asarray(ids)
+            kc, n = ids.shape
+            rows = self._cue_run(np.repeat(ids, 3, axis=0), text_vec, cue_feat, np.tile(np.float32([1.0, 1.0, 0.0]), kc),
+                                 np.tile(np.float32([1.0, 0.0, 0.0]), kc)).reshape(kc, 3, n, -1)
+            u, uc, tc = rows[:, 0], rows[:, 1], rows[:, 2]
+            return u + s2 * (uc - u) + s1 * (tc - uc)
+        u, t, tc = self.cue_rows(ids, text_vec, cue_feat, split)
+        return u + s1 * (t - u) + s2 * (tc - t)
+
     def cue_logits(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray) -> np.ndarray:
         """The three guidance rows u, t, tc of one sequence (N,): (3, N, C), all on the cue graph."""
         return np.stack([r[0] for r in self.cue_rows(np.asarray(ids)[None], text_vec, cue_feat, split=False)])
@@ -243,7 +260,6 @@ class BaseGenerator:
         from .windows import OVERLAP_TOKENS, plan_windows, seams
         wins = plan_windows(n_tokens, self.max_tokens, OVERLAP_TOKENS)
         tokens = np.full((n_tokens, self.num_quantizers), -1, np.int64)
-        s1, s2 = np.float32(opts.cond_scale), np.float32(opts.cue_scale)
         drops = np.array([0.0, 1.0], np.float32)
         done = 0
         for a, b in wins:
@@ -254,8 +270,7 @@ class BaseGenerator:
                 feat = cue_feat[a * self.downsample: b * self.downsample]
 
                 def logits(ids, feat=feat):
-                    u, t, tc = self.cue_rows(ids, text_vec, feat)
-                    return u + s1 * (t - u) + s2 * (tc - t)
+                    return self.guided_cue_logits(ids, text_vec, feat, opts)
             else:
                 def logits(ids):
                     return guide(self.mask_logits(ids[0], text_vec, drops), opts.cond_scale)[None]
@@ -278,11 +293,9 @@ class BaseGenerator:
         """:meth:`sample_tokens_cue` for K candidates side by side, candidate k drawing from
         `uniforms[k]`: tokens (K, N, Q), row k equal to the single run with stream k."""
         n = cue_feat.shape[0] // self.downsample
-        s1, s2 = np.float32(opts.cond_scale), np.float32(opts.cue_scale)
 
         def logits(ids):  # (K, N)
-            u, t, tc = self.cue_rows(ids, text_vec, cue_feat, split)
-            return u + s1 * (t - u) + s2 * (tc - t)
+            return self.guided_cue_logits(ids, text_vec, cue_feat, opts, split)
 
         base = masked_decode_batch(logits, n, self.mask_id, self.num_codes, uniforms, opts.steps, opts.keep_ratio,
                                    opts.temperature)

@@ -40,11 +40,14 @@ class SampleOptions:
     cue_scale: float = 2.0
     residual_layers: int | None = None  # None: the model card's default
     candidates: int = 1  # best-of-K against the cue (needs a cue when > 1), 1..MAX_CANDIDATES
+    cue_first: bool = False  # with a cue: rows u, uc (cue, no text), tc and u + cue_scale (uc - u) + cond_scale (tc - uc)
 
     def validate(self) -> None:
         if isinstance(self.candidates, (bool, np.bool_)) or not (
                 isinstance(self.candidates, (int, np.integer)) and 1 <= self.candidates <= MAX_CANDIDATES):
             raise AnyActError(f"candidates must be an integer in 1..{MAX_CANDIDATES}, got {self.candidates!r}")
+        if not isinstance(self.cue_first, (bool, np.bool_)):
+            raise AnyActError(f"cue_first must be true or false, got {self.cue_first!r}")
         if not (isinstance(self.steps, (int, np.integer)) and 1 <= self.steps <= 100):
             raise AnyActError(f"steps must be an integer in 1..100, got {self.steps!r}")
         for name in ("cond_scale", "cue_scale", "keep_ratio", "temperature", "residual_temperature"):

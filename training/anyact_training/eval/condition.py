@@ -100,8 +100,17 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/condition.md"))
     ap.add_argument("--methods", default=None, help="comma-separated subset, e.g. b,g (default: all; (a) always runs)")
     ap.add_argument("--cue-scale", type=float, default=2.0, help="the cue guidance scale (the runtime's default 2)")
-    ap.add_argument("--prompt", choices=["caption", "neutral"], default="caption",
-                    help="neutral: every method gets 'a person moves'; (a) with the true caption is added as the reference")
+    ap.add_argument("--cue-cond-scale", type=float, default=4.0,
+                    help="the text guidance scale of the cue methods (the runtime's default 4; (a) has --text-cond-scale)")
+    ap.add_argument("--text-cond-scale", type=float, default=4.0,
+                    help="the text guidance scale of the text-only rows (a) (the runtime's default 4)")
+    ap.add_argument("--cue-first", action="store_true",
+                    help="cue-first guidance: rows u, uc (cue, no text), tc; u + cue_scale (uc - u) + cond_scale (tc - uc)")
+    ap.add_argument("--cue-temperature", type=float, default=1.0,
+                    help="the base layer's sampling temperature for the cue methods only ((a) keeps the runtime's 1)")
+    ap.add_argument("--prompt", choices=["caption", "neutral", "none"], default="caption",
+                    help="neutral: every method gets 'a person moves', none: no text (the unconditional vector, "
+                         "generate(text=None)); with either, (a) with the true caption is added as the reference")
     ap.add_argument("--refine", type=float, default=0.0,
                     help="also report each cue method with the cue-fit refinement (anyact_runtime.generation.refine) at this "
                          "strength, as its own row '(k)+refine' (0: off)")
@@ -138,7 +147,7 @@ def main(argv=None) -> int:
     pool = [i for i in range(len(fs)) if fs.info[fs.names[i]].get("source", "bandai") == args.source]
     rng = np.random.default_rng(args.seed)
     order = [pool[j] for j in rng.permutation(len(pool))[: args.takes]]
-    keys = ["a"] + (["a_caption"] if args.prompt == "neutral" else []) + [k for k in METHODS if k in adapters]
+    keys = ["a"] + (["a_caption"] if args.prompt != "caption" else []) + [k for k in METHODS if k in adapters]
     refined = [k for k in keys if k not in ("a", "a_caption")] if args.refine > 0 else []
     learned = keys + [f"{k}+refine" for k in refined]
     cleaned = [f"{k}+cleanup" for k in learned] if args.cleanup > 0 else []
@@ -146,6 +155,7 @@ def main(argv=None) -> int:
     rhythm = {k: [] for k in rows}
     texts = sorted({c for i in order for c in fs.info[fs.names[i]]["captions"][:1]} | {NEUTRAL})
     vec = dict(zip(texts, embed_texts(texts)))
+    vec[None] = np.zeros_like(vec[NEUTRAL])  # no text: the unconditional vector (TextEncoder.unconditional)
     for count, i in enumerate(order):
         name = fs.names[i]
         info = fs.info[name]
@@ -164,10 +174,13 @@ def main(argv=None) -> int:
         rows["gt"].append(compute_metrics(gj, FPS, cj, cm))
         for key in keys:
             draws = np.random.default_rng([args.seed, count, 7])
-            text = vec[caption if (args.prompt == "caption" or key == "a_caption") else NEUTRAL]
-            kw = {}
+            text = vec[caption if (args.prompt == "caption" or key == "a_caption") else NEUTRAL if args.prompt == "neutral"
+                       else None]
+            kw = {"cond_scale": args.text_cond_scale}
             if key not in ("a", "a_caption"):
-                kw = {"adapter": adapters[key], "cue": feat3d if key == "g" else feat2d, "cue_scale": args.cue_scale}
+                kw = {"adapter": adapters[key], "cue": feat3d if key == "g" else feat2d, "cue_scale": args.cue_scale,
+                      "cond_scale": args.cue_cond_scale, "temperature": args.cue_temperature,
+                      "cue_first": args.cue_first}
             tokens = reference_tokens(base, residual, text, n_tok, draws.random, **kw)
             with torch.no_grad():
                 out = tok.decode(torch.from_numpy(tokens)[None])[0].numpy() * fs.std + fs.mean
@@ -195,15 +208,21 @@ def main(argv=None) -> int:
         summary[key] = mean
     a = summary["a"]
     prompt_note = ("the take's first caption" if args.prompt == "caption"
-                   else repr(NEUTRAL) + " for every method but (a_caption)")
+                   else (repr(NEUTRAL) if args.prompt == "neutral" else "no text") + " for every method but (a_caption)")
     lines = ["# Motion condition learning — evaluation\n",
              f"Command: `python -m anyact_training.eval.condition --takes {args.takes} --seed {args.seed}"
              f"{' --methods ' + args.methods if args.methods else ''}"
              f"{f' --cue-scale {args.cue_scale:g}' if args.cue_scale != 2 else ''}"
-             f"{' --prompt neutral' if args.prompt == 'neutral' else ''}{f' --refine {args.refine:g}' if args.refine else ''}"
+             f"{f' --cue-cond-scale {args.cue_cond_scale:g}' if args.cue_cond_scale != 4 else ''}"
+             f"{f' --text-cond-scale {args.text_cond_scale:g}' if args.text_cond_scale != 4 else ''}"
+             f"{' --cue-first' if args.cue_first else ''}"
+             f"{f' --cue-temperature {args.cue_temperature:g}' if args.cue_temperature != 1 else ''}"
+             f"{' --prompt ' + args.prompt if args.prompt != 'caption' else ''}"
+             f"{f' --refine {args.refine:g}' if args.refine else ''}"
              f"{f' --cleanup {args.cleanup:g}' if args.cleanup else ''}` "
              f"({len(order)} {args.source} test takes, seeded camera, augmentation off, same seed per method; "
-             f"prompt: {prompt_note}; "
+             f"prompt: {prompt_note}; guidance of the cue methods: cond_scale {args.cue_cond_scale:g}, "
+             f"cue_scale {args.cue_scale:g}; "
              f"the frozen base recovered from models/base).\n",
              "| method | steps | JD-Min | JD-Min / (a) | Jitter | R-Jitter | FSR | R-FSR | FFL | R-FFL | FSD | R-FSD | "
              "rhythm within 10% |",
@@ -219,9 +238,10 @@ def main(argv=None) -> int:
         lines.append("\nWith the clean-up filter on every row (R-Jitter against (a+cleanup), the text-only base cleaned "
                      "the same way): " + ", ".join(f"({k}) {summary[k]['jitter'] / summary['a+cleanup']['jitter']:.3f}"
                                          for k in cleaned if k != "a+cleanup"))
-    if args.prompt == "neutral":
+    if args.prompt != "caption":
         ref = summary["a_caption"]["jd_min"]
-        lines.append("\nCue + neutral prompt against text-only with the true caption (target <= 0.8): " + ", ".join(
+        what = "neutral prompt" if args.prompt == "neutral" else "no text"
+        lines.append(f"\nCue + {what} against text-only with the true caption (target <= 0.8): " + ", ".join(
             f"({k}) {summary[k]['jd_min'] / ref:.3f}" for k in summary if k not in ("gt", "a", "a_caption")
             and not k.startswith(("a+", "a_caption+"))))
     paired = {}
@@ -235,8 +255,10 @@ def main(argv=None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
     per_take = {k: [r["jd_min"] for r in v] for k, v in rows.items()}
+    guidance = {"cond_scale": args.cue_cond_scale, "cue_scale": args.cue_scale}
     args.out.with_suffix(".json").write_text(json.dumps({"summary": summary, "trained": trained, "missing": missing,
-                                                         "paired_vs_b0": paired, "jd_min_per_take": per_take}, indent=1))
+                                                         "paired_vs_b0": paired, "jd_min_per_take": per_take,
+                                                         "guidance": guidance}, indent=1))
     print("\n".join(lines))
     return 0
 

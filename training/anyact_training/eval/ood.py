@@ -84,6 +84,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--candidates", type=int, default=None,
                     help="best-of-K: passed to generate(candidates=K) if the runtime has it")
     ap.add_argument("--cue-scale", type=float, default=None, help="passed to generate(cue_scale=...) (runtime default 2)")
+    ap.add_argument("--cue-first", action="store_true",
+                    help="cue-first guidance of the cue-guided generate(cue_first=True): "
+                         "u + cue_scale (uc - u) + cond_scale (tc - uc)")
+    ap.add_argument("--cond-scale", type=float, default=None,
+                    help="passed to the cue-guided generate(cond_scale=...) (text-only keeps the runtime default)")
     ap.add_argument("--refine", type=float, default=0.0,
                     help="cue-fit refinement strength in (0, 1] applied after generation (a post-process: give "
                          "the run its own --label); 0: off")
@@ -161,8 +166,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--refine must be a strength in [0, 1], got {args.refine}")
     if not (np.isfinite(args.cleanup) and 0.0 <= args.cleanup <= 5.0):
         ap.error(f"--cleanup must be a sigma in [0, 5] frames, got {args.cleanup}")
-    if args.cue_scale is not None and not (np.isfinite(args.cue_scale) and args.cue_scale >= 0):
-        ap.error(f"--cue-scale must be a finite number >= 0, got {args.cue_scale}")
+    for name in ("cue_scale", "cond_scale"):
+        v = getattr(args, name)
+        if v is not None and not (np.isfinite(v) and v >= 0):
+            ap.error(f"--{name.replace('_', '-')} must be a finite number >= 0, got {v}")
     if args.threads is not None:
         # the runtime reads this when it creates a session (sessions.py); sessions made before keep theirs
         sessions.INTRA_OP_THREADS = args.threads
@@ -189,8 +196,11 @@ def main(argv=None, hdm05_loader: Callable[[Path], list[dict]] | None = None, lo
     options = {}
     if args.candidates is not None:
         options["candidates"] = args.candidates
-    if args.cue_scale is not None:
-        options["cue_scale"] = args.cue_scale
+    for name in ("cue_scale", "cond_scale"):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
+    if args.cue_first:
+        options["cue_first"] = True
 
     takes = None
     if "hdm05" in args.parts and (not args.families or any(f not in AUTHORED for f in args.families)):

@@ -31,7 +31,7 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
                      uniform, steps: int = 10, cond_scale: float = 4.0, keep_ratio: float = 0.1,
                      temperature: float = 1.0, residual_temperature: float = 1.0,
                      adapter=None, cue: np.ndarray | None = None, cue_scale: float = 2.0,
-                     residual_layers: int | None = None) -> np.ndarray:
+                     residual_layers: int | None = None, cue_first: bool = False) -> np.ndarray:
     """With `adapter` and `cue` (4N, 30): three rows u (no text, no cue), t (text), tc (text +
     cue) and base-layer logits u + cond_scale (t - u) + cue_scale (tc - t); the residual layers
     use text guidance only."""
@@ -47,7 +47,8 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
     if adapter is not None:
         from ..adapters.adapter import adapted_logits
         text3 = text[:1].expand(3, -1)
-        drop3, cue_drop3 = torch.tensor([1.0, 0.0, 0.0]), torch.tensor([1.0, 1.0, 0.0])
+        drop3 = torch.tensor([1.0, 1.0 if cue_first else 0.0, 0.0])
+        cue_drop3 = torch.tensor([1.0, 0.0 if cue_first else 1.0, 0.0])
         cue3 = torch.from_numpy(np.asarray(cue, np.float32))[None].expand(3, -1, -1)
         len3 = torch.full((3,), n_tokens, dtype=torch.long)
 
@@ -56,6 +57,8 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
             res = adapter(mask.embed(x, text3, drop3), cue3, len3, cue_drop3)
             lg = adapted_logits(mask, x, text3, drop3, len3, [res])
             u, t, tc = lg[0], lg[1], lg[2]
+            if cue_first:  # row 1 is uc (the cue, no text): u + cue_scale (uc - u) + cond_scale (tc - uc)
+                return u + cue_scale * (t - u) + cond_scale * (tc - t)
             return u + cond_scale * (t - u) + cue_scale * (tc - t)
     else:
         def mask_logits(ids):
