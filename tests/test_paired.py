@@ -39,3 +39,25 @@ def test_noise_around_zero_gives_an_interval_around_zero():
 def test_bad_inputs(new, old, msg):
     with pytest.raises(ValueError, match=msg):
         paired_difference(new, old)
+
+
+def test_compare_two_results_files(tmp_path, capsys):
+    """The CLI pairs one row of two eval.condition JSON files take by take; bad files and rows get
+    errors naming what is wrong."""
+    import json
+
+    from anyact_training.eval.paired import compare_files, main
+    old = [0.10, 0.20, 0.30, 0.40]
+    (tmp_path / "old.json").write_text(json.dumps({"jd_min_per_take": {"b0": old, "a": [1, 1, 1, 1]}}))
+    (tmp_path / "new.json").write_text(json.dumps({"jd_min_per_take": {"b0": [v - 0.05 for v in old]}}))
+    stats, text = compare_files(tmp_path / "new.json", tmp_path / "old.json", "b0")
+    assert stats["mean"] == pytest.approx(-0.05) and stats["takes"] == 4 and "better than" in text
+    assert main([str(tmp_path / "new.json"), str(tmp_path / "old.json")]) == 0
+    assert "-0.0500" in capsys.readouterr().out
+    assert main([str(tmp_path / "new.json"), str(tmp_path / "old.json"), "--row", "b"]) == 2
+    assert "no row 'b' in jd_min_per_take (rows: b0)" in capsys.readouterr().err
+    (tmp_path / "short.json").write_text(json.dumps({"jd_min_per_take": {"b0": old[:3]}}))
+    assert main([str(tmp_path / "short.json"), str(tmp_path / "old.json")]) == 2
+    assert "runs on the same takes are needed" in capsys.readouterr().err
+    assert main([str(tmp_path / "missing.json"), str(tmp_path / "old.json")]) == 2
+    assert "not a readable eval.condition JSON file" in capsys.readouterr().err

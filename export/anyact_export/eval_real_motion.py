@@ -80,6 +80,7 @@ def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: f
     scale = {k: float(v) for k, v in (("cue_scale", cue_scale), ("cond_scale", cond_scale)) if v is not None}
     if cue_first:
         scale["cue_first"] = True
+    text = prompt or None  # an empty prompt: no text (generate(text=None))
     from anyact_runtime.cue.cue import resample_cue
     from anyact_runtime.generation.generator import default_generator, generate
     from anyact_runtime.geometry.metrics import jd_min, jitter
@@ -111,12 +112,12 @@ def evaluate(shared: Path, seeds: int = 3, prompt: str = NEUTRAL, max_seconds: f
             ref_cues = {}  # motion length -> the reference on those frames
             for seed in range(seeds):
                 motions = {
-                    "cue, learned": generate(text=prompt, cue=cue, seed=seed, refine=0, cleanup=0, **scale),
-                    "cue, product": generate(text=prompt, cue=cue, seed=seed, **scale),
+                    "cue, learned": generate(text=text, cue=cue, seed=seed, refine=0, cleanup=0, **scale),
+                    "cue, product": generate(text=text, cue=cue, seed=seed, **scale),
                 }
                 f = motions["cue, learned"].num_frames
-                motions["text-only"] = generate(text=prompt, seconds=f / FPS, seed=seed, cleanup=0)
-                motions["text-only + clean-up"] = generate(text=prompt, seconds=f / FPS, seed=seed)
+                motions["text-only"] = generate(text=text, seconds=f / FPS, seed=seed, cleanup=0)
+                motions["text-only + clean-up"] = generate(text=text, seconds=f / FPS, seed=seed)
                 if f not in ref_cues:
                     ref_cues[f] = reference_cue(c, f, FPS, skip_frames=frames)
                 rj, rm = ref_cues[f]
@@ -149,7 +150,8 @@ def markdown(res: dict, seeds: int, prompt: str, command: str, label: str = "shi
     from .eval_vfe import provenance
     lines = [f"# The whole product on real footage, against the by-eye reference ({label})", "",
              f"Command: `{command}` (`export/anyact_export/eval_real_motion.py`; what each row is, in its docstring). "
-             f"Prompt {prompt!r} for every row, {seeds} seeds, the motion as long as the cue (at most 10 s of each clip). "
+             f"Prompt {repr(prompt) if prompt else 'none (no text)'} for every row, {seeds} seeds, the motion as long "
+             "as the cue (at most 10 s of each clip). "
              "JD-Min to the reference: the generated motion against the annotated joints of the clip (2 Hz, "
              "keyframe frames left out); lower is closer. Ratio: a cue row over its text-only row "
              "(learned / text-only raw, product / text-only cleaned); below 1 means the cue brought the "
@@ -183,7 +185,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", default="../shared")
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--prompt", default=NEUTRAL)
+    ap.add_argument("--prompt", default=NEUTRAL, help="the prompt of every row ('': no text)")
     ap.add_argument("--max-seconds", type=float, default=10.0)
     ap.add_argument("--clip", action="append", default=None, help="only these clips (file names)")
     ap.add_argument("--out", default="results/real_motion.md")

@@ -106,8 +106,6 @@ def main(argv=None) -> int:
                     help="the text guidance scale of the text-only rows (a) (the runtime's default 4)")
     ap.add_argument("--cue-first", action="store_true",
                     help="cue-first guidance: rows u, uc (cue, no text), tc; u + cue_scale (uc - u) + cond_scale (tc - uc)")
-    ap.add_argument("--cue-temperature", type=float, default=1.0,
-                    help="the base layer's sampling temperature for the cue methods only ((a) keeps the runtime's 1)")
     ap.add_argument("--prompt", choices=["caption", "neutral", "none"], default="caption",
                     help="neutral: every method gets 'a person moves', none: no text (the unconditional vector, "
                          "generate(text=None)); with either, (a) with the true caption is added as the reference")
@@ -179,8 +177,7 @@ def main(argv=None) -> int:
             kw = {"cond_scale": args.text_cond_scale}
             if key not in ("a", "a_caption"):
                 kw = {"adapter": adapters[key], "cue": feat3d if key == "g" else feat2d, "cue_scale": args.cue_scale,
-                      "cond_scale": args.cue_cond_scale, "temperature": args.cue_temperature,
-                      "cue_first": args.cue_first}
+                      "cond_scale": args.cue_cond_scale, "cue_first": args.cue_first}
             tokens = reference_tokens(base, residual, text, n_tok, draws.random, **kw)
             with torch.no_grad():
                 out = tok.decode(torch.from_numpy(tokens)[None])[0].numpy() * fs.std + fs.mean
@@ -216,7 +213,6 @@ def main(argv=None) -> int:
              f"{f' --cue-cond-scale {args.cue_cond_scale:g}' if args.cue_cond_scale != 4 else ''}"
              f"{f' --text-cond-scale {args.text_cond_scale:g}' if args.text_cond_scale != 4 else ''}"
              f"{' --cue-first' if args.cue_first else ''}"
-             f"{f' --cue-temperature {args.cue_temperature:g}' if args.cue_temperature != 1 else ''}"
              f"{' --prompt ' + args.prompt if args.prompt != 'caption' else ''}"
              f"{f' --refine {args.refine:g}' if args.refine else ''}"
              f"{f' --cleanup {args.cleanup:g}' if args.cleanup else ''}` "
