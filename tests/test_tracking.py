@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from anyact_runtime.cue.cue import Cue  # noqa: E402
-from anyact_runtime.cue.keypoints import Keyframe, KeypointError  # noqa: E402
+from anyact_runtime.cue.keypoints import Keyframe, KeypointError, keyframes_to_dict  # noqa: E402
 from anyact_runtime.geometry.camera import look_at_camera, project  # noqa: E402
 from anyact_runtime.motion.motion import Motion  # noqa: E402
 from anyact_runtime.motion.skeleton import CUE_JOINT_INDICES, CUE_JOINT_NAMES  # noqa: E402
@@ -350,6 +350,28 @@ def test_gaps_between_close_keyframes_are_interpolated():
     assert m[:, 1].all() and out[15, 1] == pytest.approx([7.0, 5.0])   # halfway between its two clicks
     with pytest.raises(ValueError, match="gap_fill_seconds"):
         TrackerParams(gap_fill_seconds=-1.0)
+
+
+def test_gap_fill_on_a_rendered_clip_is_reported(scene):
+    """With keyframes 2/3 s apart, the wrist hidden behind the banner is interpolated where it is lost
+    between two keyframes (with gap_fill_seconds=None those entries stay masked), the stats mark
+    exactly the filled entries, and extract_cue's report names their share and spans."""
+    from anyact_runtime.vfe.router import extract_cue
+    kfs = keyframes(scene, [0, 20, 40, 60])  # the right wrist is visible on all four
+    cue, stats = track_keypoints(scene.path, kfs, return_stats=True)
+    off, _ = track_keypoints(scene.path, kfs, return_stats=True, params=TrackerParams(gap_fill_seconds=None))
+    filled = stats.interpolated
+    assert filled.shape == cue.mask.shape and filled.any()
+    assert not (filled & off.mask).any() and (cue.mask == (off.mask | filled)).all()
+    assert (cue.joints[off.mask] == off.joints[off.mask]).all()      # nothing tracked was moved
+    assert not filled[[0, 20, 40, 60]].any() and not filled[61:].any()   # only between two keyframes
+    assert stats.valid_share["r_wrist"] > float(off.mask[:, J["r_wrist"]].mean())
+    _, info = extract_cue(scene.path, keyframes_to_dict(kfs), allow_sparse=True)
+    spans = info["interpolated_spans"]
+    assert info["interpolated_share"] > 0 and spans
+    for name, ss in spans.items():
+        for a, b in ss:
+            assert filled[a:b + 1, J[name]].all()
 
 
 def test_lost_joint_is_placed_by_fresh_offsets_only():

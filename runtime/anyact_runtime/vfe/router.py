@@ -221,9 +221,12 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
         given = list(stats.given)
         if stats.root_estimated is not None:
             res["root_estimated_share"] = round(float(stats.root_estimated.mean()), 3)
-        if stats.interpolated:
-            cells = stats.num_frames * max(len(stats.given), 1)
-            res["interpolated_share"] = round(sum(stats.interpolated.values()) / cells, 3)
+        if stats.interpolated is not None:  # entries placed between two close keyframes, not tracked
+            gi = [CUE_JOINT_NAMES.index(n) for n in given]
+            res["interpolated_share"] = round(float(stats.interpolated[:, gi].mean()), 3) if gi else 0.0
+            res["interpolated_spans"] = {n: [[int(first + a * stride), int(first + b * stride)]
+                                             for a, b in _spans(stats.interpolated[:, j])]
+                                         for n, j in zip(given, gi) if stats.interpolated[:, j].any()}
         if reanchor:
             from .anchor import reanchor_clip
             cue, res["reanchor"] = reanchor_clip(video, cue, stats.confidence, kfs, info, first, stop, stride,

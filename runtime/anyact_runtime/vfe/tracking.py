@@ -39,7 +39,7 @@ Per clicked point, every step:
 * **Gaps between close keyframes** (``gap_fill_seconds``, 1 s; session 11): a joint still masked
   between two of its keyframes at most that far apart is placed on the straight line, in time,
   between where it was last and next seen (a tracked frame or the click), with confidence
-  ``min_confidence`` (``TrackStats.interpolated`` counts them). Both ends are known, so this
+  ``min_confidence`` (``TrackStats.interpolated`` marks them). Both ends are known, so this
   interpolates and never extrapolates; with 1-s keyframes on the reference clips it lifts the squats
   from 0.862 to 0.992 PCK (masked elbows and wrists) and the cockatoo from 0.833 to 0.917.
 * **Root fallback** (``root_fallback``): where the root is masked but other joints are tracked,
@@ -172,7 +172,7 @@ class TrackStats:
     confidence: np.ndarray | None = None       # (N, 10) per output frame and joint, 0 where masked
     root_estimated: np.ndarray | None = None   # (N,) frames whose root comes from the other joints
     recovered: dict | None = None              # per joint, how often a lost track was re-acquired
-    interpolated: dict | None = None           # per joint, output frames placed between two keyframes (gap_fill_seconds)
+    interpolated: np.ndarray | None = None     # (N, 10) entries placed between two keyframes (gap_fill_seconds)
     method: str = "patch"
 
     @property
@@ -360,5 +360,5 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         fps=cue.num_frames / seconds if seconds > 0 else float("inf"), scale=float(sx),
         buffer=buffer_kind, keyframes=len(kfs), confidence=conf.astype(np.float32), root_estimated=est,
         recovered={nm: int(recovered[j]) for j, nm in enumerate(CUE_JOINT_NAMES)}, method=p.method,
-        interpolated={nm: int(filled[:, j].sum()) for j, nm in enumerate(CUE_JOINT_NAMES)})
+        interpolated=filled & cue.mask)
     return cue, stats
