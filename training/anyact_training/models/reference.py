@@ -33,8 +33,9 @@ def reference_tokens(mask: MaskTransformer, residual: ResidualTransformer, text_
                      adapter=None, cue: np.ndarray | None = None, cue_scale: float = 2.0,
                      residual_layers: int | None = None, cue_first: bool = False) -> np.ndarray:
     """With `adapter` and `cue` (4N, 30): three rows u (no text, no cue), t (text), tc (text +
-    cue) and base-layer logits u + cond_scale (t - u) + cue_scale (tc - t); the residual layers
-    use text guidance only."""
+    cue) and base-layer logits u + cond_scale (t - u) + cue_scale (tc - t); with `cue_first` the
+    middle row is uc (the cue, no text) and the logits u + cue_scale (uc - u) + cond_scale (tc - uc)
+    (the runtime's ``SampleOptions.cue_first``); the residual layers use text guidance only."""
     c = mask.c
     text = torch.from_numpy(np.asarray(text_vec, np.float32))[None].expand(2, -1)
     drop = torch.tensor([0.0, 1.0])
