@@ -187,19 +187,12 @@ def fill_gaps(frames: list[int], kfs: list[Keyframe], joints: np.ndarray, mask: 
     for j, name in enumerate(CUE_JOINT_NAMES):
         ks = sorted(pos_of[k.frame] for k in kfs if name in k.points)
         for ia, ib in zip(ks[:-1], ks[1:]):
-            if frames[ib] - frames[ia] > max_span:
+            seg = slice(ia, ib + 1)  # both ends are keyframes, so valid
+            ok = mask[seg, j]
+            if frames[ib] - frames[ia] > max_span or ok.all():
                 continue
-            i = ia + 1
-            while i < ib:
-                if mask[i, j]:
-                    i += 1
-                    continue
-                e = i
-                while not mask[e, j]:  # the keyframe ib is valid: the run ends before it
-                    e += 1
-                lo, hi = i - 1, e  # the valid frames around the run i..e-1
-                w = ((t[i:e] - t[lo]) / (t[hi] - t[lo]))[:, None]
-                joints[i:e, j] = (1.0 - w) * joints[lo, j] + w * joints[hi, j]
-                mask[i:e, j], conf[i:e, j], filled[i:e, j] = True, fill_conf, True
-                i = e
+            gap = np.flatnonzero(~ok) + ia
+            for c in (0, 1):  # each lost frame between its nearest valid neighbours, linearly in time
+                joints[gap, j, c] = np.interp(t[gap], t[seg][ok], joints[seg, j, c][ok])
+            mask[gap, j], conf[gap, j], filled[gap, j] = True, fill_conf, True
     return joints, mask, conf, filled

@@ -360,5 +360,5 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         fps=cue.num_frames / seconds if seconds > 0 else float("inf"), scale=float(sx),
         buffer=buffer_kind, keyframes=len(kfs), confidence=conf.astype(np.float32), root_estimated=est,
         recovered={nm: int(recovered[j]) for j, nm in enumerate(CUE_JOINT_NAMES)}, method=p.method,
-        interpolated=filled & cue.mask)
+        interpolated=filled)
     return cue, stats
