@@ -194,9 +194,14 @@ class BaseGenerator:
             tc = self._cue_run(ids, text_vec, cue_feat, np.zeros(kc, np.float32), np.zeros(kc, np.float32))
             ut = ut.reshape(kc, 2, n, -1)
             return ut[:, 0], ut[:, 1], tc
-        rows = self._cue_run(np.repeat(ids, 3, axis=0), text_vec, cue_feat,
-                             np.tile(np.float32([1.0, 0.0, 0.0]), kc), np.tile(np.float32([1.0, 1.0, 0.0]), kc))
-        rows = rows.reshape(kc, 3, n, -1)
+        return self._three_rows(ids, text_vec, cue_feat, drop=(1.0, 0.0, 0.0), cue_drop=(1.0, 1.0, 0.0))
+
+    def _three_rows(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray, drop, cue_drop):
+        """Three rows per sequence of `ids` (K, N) in one cue-graph run, row r with flags drop[r] /
+        cue_drop[r]: three (K, N, C) arrays."""
+        kc, n = ids.shape
+        rows = self._cue_run(np.repeat(ids, 3, axis=0), text_vec, cue_feat, np.tile(np.float32(drop), kc),
+                             np.tile(np.float32(cue_drop), kc)).reshape(kc, 3, n, -1)
         return rows[:, 0], rows[:, 1], rows[:, 2]
 
     def guided_cue_logits(self, ids: np.ndarray, text_vec: np.ndarray, cue_feat: np.ndarray, opts: SampleOptions,
@@ -207,11 +212,7 @@ class BaseGenerator:
         s1, s2 = np.float32(opts.cond_scale), np.float32(opts.cue_scale)
         if opts.cue_first:
             self._need_cue()
-            ids = np.asarray(ids)
-            kc, n = ids.shape
-            rows = self._cue_run(np.repeat(ids, 3, axis=0), text_vec, cue_feat, np.tile(np.float32([1.0, 1.0, 0.0]), kc),
-                                 np.tile(np.float32([1.0, 0.0, 0.0]), kc)).reshape(kc, 3, n, -1)
-            u, uc, tc = rows[:, 0], rows[:, 1], rows[:, 2]
+            u, uc, tc = self._three_rows(np.asarray(ids), text_vec, cue_feat, drop=(1.0, 1.0, 0.0), cue_drop=(1.0, 0.0, 0.0))
             return u + s2 * (uc - u) + s1 * (tc - uc)
         u, t, tc = self.cue_rows(ids, text_vec, cue_feat, split)
         return u + s1 * (t - u) + s2 * (tc - t)
