@@ -191,8 +191,9 @@ train-vfe: $(VENV)/.full
 
 # the human head; the shipped animal head is the BlazePose-feature one (export-vfe-bp below): `--kinds
 # human animal` would put the from-scratch animal head (issue 5's, still trained by train-vfe) back
-export-vfe: $(VENV)/.full
+export-vfe: $(VENV)/.full render-deps
 	$(PY) -m anyact_export.vfe --runs runs --out models/vfe --kinds human
+	$(PY) -m anyact_training.synth.framing --kind human --card models/vfe/human.json -n 1000
 
 # issue 11 §5: the animal head on frozen BlazePose-lite features (train_keypoints_bp.py): 256-px
 # renders (two animal seeds, human negatives), backbone features once, the head, one graph + card
@@ -209,8 +210,9 @@ vfe-bp-data: $(VENV)/.full data render-deps
 train-vfe-bp: $(VENV)/.full
 	$(PY) -m anyact_training.stages.train_keypoints_bp train --kind animal --features $(DATA)/vfe_bp --extra $(DATA)/vfe_bp_s1 --out $(BP_RUN) --steps 2000 --threads 1
 
-export-vfe-bp: $(VENV)/.full
+export-vfe-bp: $(VENV)/.full render-deps
 	$(PY) -m anyact_export.vfe_bp --run $(BP_RUN) --out $(BP_OUT)
+	$(PY) -m anyact_training.synth.framing --kind animal --card $(BP_OUT)/animal.json -n 1000
 
 eval-vfe: $(VENV)/.full
 	$(PY) -m anyact_training.eval.vfe --shared $(SHARED) --out results/vfe.md

@@ -112,15 +112,15 @@ def test_fill_low_confidence_replaces_only_weak_or_lost_joints():
 
 
 def test_track_box_covers_the_tracked_joints_with_a_floor_on_its_side():
-    from anyact_runtime.vfe.heads import CROP_MARGIN
+    margin = 2.0
     joints = np.zeros((J, 2)); mask = np.zeros(J, bool)
     joints[0], joints[1] = (100, 200), (140, 120)
     mask[:2] = True
-    cx, cy, side = A.track_box(joints, mask, diag=50.0)  # extent 80 px beats 0.7 x 50
-    assert (cx, cy) == (120.0, 160.0) and side == pytest.approx(80 * CROP_MARGIN)
-    assert A.track_box(joints, mask, diag=400.0)[2] == pytest.approx(A.TRACK_CROP_MIN * 400 * CROP_MARGIN)
+    cx, cy, side = A.track_box(joints, mask, diag=50.0, margin=margin)  # extent 80 px beats 0.7 x 50
+    assert (cx, cy) == (120.0, 160.0) and side == pytest.approx(80 * margin)
+    assert A.track_box(joints, mask, diag=400.0, margin=margin)[2] == pytest.approx(A.TRACK_CROP_MIN * 400 * margin)
     mask[1] = False
-    assert A.track_box(joints, mask, diag=400.0) is None  # one joint says nothing about the extent
+    assert A.track_box(joints, mask, diag=400.0, margin=margin) is None  # one joint says nothing about the extent
 
 
 def test_agreement_levels_are_parameters():

@@ -3,7 +3,7 @@
     python -m anyact_export.eval_head_boxcrop --models models [other model folders ...]
 
 Per animal clip of the reference set: on every annotated frame the head runs once on a square
-crop ``CROP_MARGIN`` x the longer side of the annotated box, centred on it; its cue joints are
+crop ``BOX_MARGIN`` x the longer side of the annotated box, centred on it; its cue joints are
 scored like ``make eval-vfe-real`` (PCK@0.1 of the box diagonal, swap-tolerant). A one-off check
 (README, issue 11 §5), not part of the results file.
 """
@@ -15,21 +15,25 @@ from pathlib import Path
 import cv2
 
 from anyact_runtime.cue.keypoint_sets import to_cue
-from anyact_runtime.vfe.heads import CROP_MARGIN, THRESHOLD, KeypointHead
+from anyact_runtime.vfe.heads import THRESHOLD, KeypointHead
 from anyact_runtime.vfe.video import iter_frames, probe
 
 from .eval_vfe import frame_score, load_reference
 
+# The crop side over the annotated box's longer side: 1.35, the runtime's keypoint margin before
+# session 12 (the README's numbers). The annotated box is the figure's outline, not its keypoints'
+# extent; the training renders have the figure span 35-95% of the image (--margin 1.54 = 1 / 0.65).
+BOX_MARGIN = 1.35
 CLIPS = ("dlclive_dog_clip.avi", "sam2_dog_walkway.mp4", "cockatoo.mp4", "davis_blackswan.mp4")
 
 
-def boxcrop_pck(head: KeypointHead, video: Path, clip_ref: dict) -> float:
+def boxcrop_pck(head: KeypointHead, video: Path, clip_ref: dict, margin: float = BOX_MARGIN) -> float:
     by = {a["frame"]: a for a in clip_ref["annotated"] if a["points"]}
     hits = total = 0
     for f, frame in iter_frames(video, frames=sorted(by), info=probe(video, max_seconds=None)):
         a = by[f]
         x0, y0, x1, y1 = a["box"]
-        box = ((x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0) * CROP_MARGIN)
+        box = ((x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0) * margin)
         p, c = head._pass(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), box)
         j, jc = to_cue(p[None], c[None], "animal", THRESHOLD)
         s = frame_score(a, j[0], jc[0] >= THRESHOLD, clip_ref["swap_tolerant"])
@@ -41,11 +45,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", type=Path, default=Path("../shared"))
     ap.add_argument("--models", nargs="+", default=["models"], help="model folders (each with vfe/animal.*)")
+    ap.add_argument("--margin", type=float, default=BOX_MARGIN, help=f"crop side / the box's longer side (default {BOX_MARGIN})")
     args = ap.parse_args(argv)
     ref = load_reference()
     for d in args.models:
         head = KeypointHead("animal", Path(d) / "vfe")
-        row = [f"{c} {boxcrop_pck(head, args.shared / 'data' / 'videos' / c, ref['clips'][c]):.3f}" for c in CLIPS]
+        row = [f"{c} {boxcrop_pck(head, args.shared / 'data' / 'videos' / c, ref['clips'][c], args.margin):.3f}" for c in CLIPS]
         print(d, "; ".join(row), flush=True)
     return 0
 

@@ -151,11 +151,12 @@ def run_product(video: Path, clip_ref: dict, frames) -> tuple[np.ndarray, np.nda
 
 
 def run_head(video: Path, head) -> tuple[np.ndarray, np.ndarray, float]:
-    from anyact_runtime.vfe.heads import detect_clip
+    from anyact_runtime.vfe.heads import RESEARCH_SECONDS, detect_clip
     from anyact_runtime.vfe.video import iter_frames, probe
     info = probe(video, max_seconds=None)
     t0 = time.perf_counter()
-    joints, mask, _ = detect_clip(head, (f for _, f in iter_frames(video, max_seconds=None, info=info)), info.fps)
+    joints, mask, _ = detect_clip(head, (f for _, f in iter_frames(video, max_seconds=None, info=info)), info.fps,
+                                  research_seconds=RESEARCH_SECONDS)
     return joints, mask, time.perf_counter() - t0
 
 

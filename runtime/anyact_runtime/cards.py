@@ -27,7 +27,7 @@ from pathlib import Path
 
 from .errors import AnyActError
 
-__all__ = ["CardError", "BaseCard", "HeadCard", "BlazePoseCard", "TextEncoderCard", "CARD_TYPES",
+__all__ = ["CardError", "BaseCard", "HeadCard", "DEFAULT_CROP_MARGIN", "BlazePoseCard", "TextEncoderCard", "CARD_TYPES",
            "read_card", "write_card", "card_type"]
 
 
@@ -193,22 +193,37 @@ class BaseCard(_Card):
         return out
 
 
+DEFAULT_CROP_MARGIN = 1.35  # a head card without crop_margin (cards before session 12)
+
+
 @dataclass(frozen=True)
 class HeadCard(_Card):
-    """A learned keypoint head's card: input size, heatmap stride, keypoint names in order."""
+    """A learned keypoint head's card: input size, heatmap stride, keypoint names in order, and
+    ``crop_margin``: the side of the square crop the runtime feeds the head over the extent of its
+    confident keypoints. It is measured on the head's own training renders
+    (``python -m anyact_training.synth.framing``: 1 / the median extent of the visible keypoints
+    over the image side), so a crop frames the character as the head was trained to see it; a card
+    that does not say gets :data:`DEFAULT_CROP_MARGIN`, the value used before it was measured."""
     input_size: int
     stride: float
     keypoints: tuple[str, ...]
+    crop_margin: float = DEFAULT_CROP_MARGIN
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_dict(cls, card: dict, where: str | None = None) -> HeadCard:
         k = _kind(cls, where)
+        margin = _field(card, "crop_margin", float, k, default=DEFAULT_CROP_MARGIN)
+        if not 1.0 <= margin <= 4.0:
+            raise CardError(f"{k}: crop_margin must lie in [1, 4] (a crop at least the keypoints' extent), got {margin}")
         return cls(input_size=_field(card, "input_size", int, k), stride=_field(card, "stride", float, k),
-                   keypoints=_field(card, "keypoints", _names, k), raw=card)
+                   keypoints=_field(card, "keypoints", _names, k), crop_margin=margin, raw=card)
 
     def _fields(self) -> dict:
-        return {"input_size": self.input_size, "stride": self.stride, "keypoints": list(self.keypoints)}
+        out = {"input_size": self.input_size, "stride": self.stride, "keypoints": list(self.keypoints)}
+        if self.crop_margin != DEFAULT_CROP_MARGIN or "crop_margin" in self.raw:
+            out["crop_margin"] = self.crop_margin
+        return out
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ weak, never over a confident track:
    fewer than 3 joints reported: ``make eval-vfe-real``'s notes; these levels were chosen on
    those clips, the only real footage here).
 2. **Over the clip** its crop is placed by the track (:func:`track_box`: the tracked joints' box,
-   at least :data:`TRACK_CROP_MIN` of the clicked diagonal, enlarged by the heads' crop margin), so
+   at least :data:`TRACK_CROP_MIN` of the clicked diagonal, enlarged by the head's card ``crop_margin``), so
    it looks where the clicked character is. A detection replaces a tracked joint only where the
    track's own confidence is under :data:`TRACK_TRUST` (on the dogs, from frame-0 keypoints, such joints are right 3 times
    in 53, ``python -m anyact_export.eval_track_confidence``) or the joint was lost
@@ -195,16 +195,15 @@ def fill_low_confidence(track_joints: np.ndarray, track_mask: np.ndarray, track_
                           "frames": len(tj)}
 
 
-def track_box(joints: np.ndarray, mask: np.ndarray, diag: float) -> tuple[float, float, float] | None:
+def track_box(joints: np.ndarray, mask: np.ndarray, diag: float, margin: float) -> tuple[float, float, float] | None:
     """The square crop ``(cx, cy, side)`` around one frame's tracked joints (10, 2) / (10,): their
-    box, its side at least :data:`TRACK_CROP_MIN` ``* diag``, enlarged by the heads' crop margin.
-    None with fewer than 2 tracked joints (nothing says where the character is)."""
-    from .heads import CROP_MARGIN
+    box, its side at least :data:`TRACK_CROP_MIN` ``* diag``, enlarged by ``margin`` (the head's
+    ``crop_margin``). None with fewer than 2 tracked joints (nothing says where the character is)."""
     p = np.asarray(joints, np.float64)[np.asarray(mask, bool)]
     if len(p) < 2:
         return None
     lo, hi = p.min(0), p.max(0)
-    side = max(float((hi - lo).max()), TRACK_CROP_MIN * diag, 16.0) * CROP_MARGIN
+    side = max(float((hi - lo).max()), TRACK_CROP_MIN * diag, 16.0) * margin
     c = (lo + hi) / 2
     return float(c[0]), float(c[1]), side
 
@@ -291,7 +290,7 @@ def reanchor_with_animal_head(video, cue, conf, keyframes, info, first: int, sto
     det_j, det_m, cl_j, cl_m = [], [], [], []
     for f, frame in iter_frames(video, frames=sorted(by_frame), info=info, max_seconds=None):
         cj, cm = _clicked_arrays(by_frame[f])
-        box = track_box(cj, cm, diag)
+        box = track_box(cj, cm, diag, head.crop_margin)
         if box is None:
             continue
         p, c = head.detect_in(frame, box)
@@ -317,7 +316,7 @@ def reanchor_with_animal_head(video, cue, conf, keyframes, info, first: int, sto
     with (progress or QUIET).stage("re-anchoring on the animal head", len(want)) as tick:
         for f, frame in iter_frames(video, frames=want, info=info, max_seconds=None):
             i = (f - first) // stride
-            box = track_box(cue.joints[i], cue.mask[i], diag)
+            box = track_box(cue.joints[i], cue.mask[i], diag, head.crop_margin)
             if box is not None:
                 p, c = head.detect_in(frame, box)
                 jp, jc = to_cue(p[None], c[None], "animal", THRESHOLD)

@@ -8,13 +8,19 @@ Graph interface: ``image`` float32 ``(B, 3, S, S)``, RGB in [0, 1] -> ``heatmaps
 its height the keypoint's confidence (trained towards 0 where the keypoint is outside the
 image; a keypoint hidden by the body is still located, as COCO labels occluded joints).
 
-Detection on a frame is two passes: the whole frame letterboxed to S x S finds the character,
-then the square crop around its confident keypoints (enlarged by ``CROP_MARGIN``) is run again
-at full head resolution. Over a clip the crop box follows the character from frame to frame, so
-the whole-frame pass only runs when the crop loses it (fewer than 3 confident keypoints). Peaks are
-refined to sub-pixel with a quadratic fit of the 3 x 3
-neighbourhood. Over a clip, positions are smoothed by a One-Euro filter and confidence
-becomes the mask (``threshold``).
+Detection on a frame is a search, then a refinement. The search runs the head on the whole frame
+letterboxed to S x S and on square tiles as high as the frame along its long side (a character
+that fills a fifth of a wide frame is twice as large in a tile); each candidate's confident
+keypoints place a square crop, which is run again at full head resolution, and the candidate
+whose refined keypoints are the most confident (mean over all K) wins. A crop is the keypoints'
+extent times the card's ``crop_margin``, measured on the head's own training renders
+(:mod:`anyact_training.synth.framing`), so the head sees the character framed as it was trained.
+Over a clip the crop box follows the character from frame to frame; the search runs again when
+the crop loses it (fewer than 3 confident keypoints) and every ``RESEARCH_SECONDS``, where the
+search's answer replaces the followed crop's if it is more confident (a crop that locked onto
+something else, or a character that left and came back elsewhere). Peaks are refined to
+sub-pixel with a quadratic fit of the 3 x 3 neighbourhood. Over a clip, positions are smoothed
+by a One-Euro filter and confidence becomes the mask (``threshold``).
 """
 from __future__ import annotations
 
@@ -32,8 +38,8 @@ from ..resources import models_dir
 from ..sessions import session
 
 HEAD_KINDS = ("human", "animal")
-CROP_MARGIN = 1.35
 THRESHOLD = 0.3
+RESEARCH_SECONDS = 0.5  # over a clip, the search runs again this often (twice a second)
 
 
 class HeadError(AnyActError):
@@ -94,6 +100,7 @@ class KeypointHead:
         self.size = self.card.input_size
         self.stride = self.card.stride
         self.names = self.card.keypoints
+        self.crop_margin = self.card.crop_margin
         if self.names != KEYPOINT_SETS[kind]:
             raise HeadError(f"{card}: keypoint names do not match the {kind} set {KEYPOINT_SETS[kind]}")
         self.sess = session(graph)
@@ -114,36 +121,69 @@ class KeypointHead:
         return self._pass(cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB), box)
 
     def detect(self, frame_bgr: np.ndarray, threshold: float = THRESHOLD,
-               box: tuple[float, float, float] | None = None) -> tuple[np.ndarray, np.ndarray, tuple | None]:
+               box: tuple[float, float, float] | None = None,
+               search: bool = False) -> tuple[np.ndarray, np.ndarray, tuple | None]:
         """One BGR frame -> (K, 2) keypoints in frame pixels, (K,) confidences, and the crop
         box for the next frame (None if fewer than 3 keypoints are confident). With ``box`` (the
-        previous frame's), the whole-frame pass is skipped unless that crop finds too little."""
+        previous frame's) the crop is run and the search skipped, unless that crop finds too
+        little or ``search`` asks for it (then the more confident of the two answers is kept)."""
         rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
         h, w = rgb.shape[:2]
+        followed = None
         if box is not None:
             pts, conf = self._pass(rgb, box)
-            nxt = self._box(pts, conf, threshold, w, h)
+            nxt = self.crop_box(pts, conf, threshold, w, h)
             if nxt is not None:
-                return pts, conf, nxt
-        pts, conf = self._pass(rgb, (w / 2, h / 2, max(w, h)))
-        first = self._box(pts, conf, threshold, w, h)
-        if first is None:
-            return pts, conf, None
-        pts2, conf2 = self._pass(rgb, first)
-        nxt = self._box(pts2, conf2, threshold, w, h)
-        if nxt is None:  # the crop lost it: keep the whole-frame answer
-            return pts, conf, first
-        return pts2, conf2, nxt
+                followed = (pts, conf, nxt)
+                if not search:
+                    return followed
+        found = self._search(rgb, threshold)
+        if followed is not None and followed[1].mean() >= found[1].mean():
+            return followed
+        return found
 
-    @staticmethod
-    def _box(pts, conf, threshold, w, h):
+    def _search(self, rgb: np.ndarray, threshold: float):
+        """The whole frame and the tiles of :func:`search_boxes`, each refined on the crop its
+        keypoints place; the most confident answer (mean keypoint confidence)."""
+        h, w = rgb.shape[:2]
+        best = None
+        for cand in search_boxes(w, h):
+            pts, conf = self._pass(rgb, cand)
+            first = self.crop_box(pts, conf, threshold, w, h)
+            answer = (pts, conf, first)
+            if first is not None:
+                pts2, conf2 = self._pass(rgb, first)
+                nxt = self.crop_box(pts2, conf2, threshold, w, h)
+                if nxt is not None:  # else the crop lost it: keep the coarse answer
+                    answer = (pts2, conf2, nxt)
+            if best is None or answer[1].mean() > best[1].mean():
+                best = answer
+        return best
+
+    def crop_box(self, pts, conf, threshold, w, h):
+        """The square crop ``(cx, cy, side)`` around the keypoints at least ``threshold``
+        confident: their box's longer side times ``crop_margin`` (at least 0.15 of the frame's
+        longer side and 16 px); None with fewer than 3 such keypoints."""
         ok = conf >= threshold
         if ok.sum() < 3:
             return None
         lo, hi = pts[ok].min(0), pts[ok].max(0)
-        side = max(float((hi - lo).max()) * CROP_MARGIN, 0.15 * max(w, h), 16.0)
+        side = max(float((hi - lo).max()) * self.crop_margin, 0.15 * max(w, h), 16.0)
         c = (lo + hi) / 2
         return float(c[0]), float(c[1]), side
+
+
+def search_boxes(w: int, h: int) -> list[tuple[float, float, float]]:
+    """The squares a search runs the head on, for a ``w`` x ``h`` frame: the whole frame
+    (letterboxed), then, on a frame at least 1.25 times as long as it is high, tiles as high as
+    the frame, overlapping by at least half a tile, from one end of the long side to the other."""
+    boxes = [(w / 2, h / 2, float(max(w, h)))]
+    side, long = float(min(w, h)), float(max(w, h))
+    if long >= 1.25 * side:
+        n = int(math.ceil(2 * long / side)) - 1
+        for c in np.linspace(side / 2, long - side / 2, n):
+            boxes.append((float(c), h / 2, side) if w >= h else (w / 2, float(c), side))
+    return boxes
 
 
 @dataclass
@@ -185,13 +225,20 @@ class OneEuro:
 
 
 def detect_clip(head: KeypointHead, frames, fps: float, threshold: float = THRESHOLD,
-                smoother: OneEuro | None = OneEuro(), progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                smoother: OneEuro | None = OneEuro(), progress=None,
+                research_seconds: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run a head on an iterable of BGR frames -> cue joints (F, 10, 2), mask (F, 10) and the
-    per-frame mean keypoint confidence (F,)."""
+    per-frame mean keypoint confidence (F,). With ``research_seconds`` (a :class:`KeypointHead`'s
+    ``detect(..., search=True)``; e.g. :data:`RESEARCH_SECONDS`) the search also runs that often
+    while a crop is followed."""
+    every = max(1, round(research_seconds * fps)) if research_seconds else 0
     pts_all, conf_all = [], []
     box = None
-    for frame in frames:
-        p, c, box = head.detect(frame, threshold, box)
+    for i, frame in enumerate(frames):
+        if every and i % every == 0 and box is not None:
+            p, c, box = head.detect(frame, threshold, box, search=True)
+        else:
+            p, c, box = head.detect(frame, threshold, box)
         pts_all.append(p)
         conf_all.append(c)
         if progress is not None:
