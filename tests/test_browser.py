@@ -366,6 +366,52 @@ def test_lost_spans_on_the_scrub_bar_and_a_keyframe_there(browser, tmp_path):
         srv.stop()
 
 
+def test_interpolated_spans_are_marked_apart_from_the_lost_ones(browser, tmp_path):
+    """Issue 11 §2 with the gap fill: a done job's ``result.extract.interpolated_spans`` (joints
+    placed between two close keyframes, not tracked) are drawn in their joint's row as paler
+    ``.interp-span`` buttons, listed apart from the lost spans, and clicking one seeks to its
+    middle frame with a hint that says the joint was not tracked there. A report with nothing
+    lost but something interpolated is shown as fine, naming the interpolation."""
+    from selenium.webdriver.common.by import By
+
+    clip_path, clip = webm_clip(tmp_path)
+    srv = ServerProcess(tmp_path / "data", workers=1).start()
+    try:
+        d = browser
+        el = open_page(d, srv)
+        el("video-file").send_keys(str(clip_path))
+        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+        report = {"cue_valid_share": 0.9, "valid_share": {"l_wrist": 0.75}, "lost_spans": {"l_wrist": [[30, 39]]},
+                  "weak_spans": [], "suggest_keyframes": []}
+        job = {"status": "done", "result": {"extract": {"report": report,
+                                                        "interpolated_spans": {"l_wrist": [[5, 12]], "head": [[20, 22]]}}}}
+        rep = d.execute_script("const r = reportOf(arguments[0]); showHonesty(r, null); return r;", job)
+        assert rep["interpolated_spans"] == job["result"]["extract"]["interpolated_spans"] and rep["lost_spans"]
+
+        def spans(cls):
+            return sorted((s.get_attribute("data-joint"), int(s.get_attribute("data-first")), int(s.get_attribute("data-last")))
+                          for s in d.find_elements(By.CSS_SELECTOR, f"#lost-bar .{cls}"))
+        assert spans("interp-span") == [("head", 20, 22), ("l_wrist", 5, 12)]
+        assert spans("lost-span") == [("l_wrist", 30, 39)]  # the lost selectors do not see the interpolated ones
+        rows = [r.get_attribute("data-joint") for r in d.find_elements(By.CSS_SELECTOR, "#lost-bar .lost-row")]
+        assert rows == ["head", "l_wrist"]  # one row a joint
+        text = el("lost-list").text
+        assert "l_wrist (valid 75%) lost in frames 30–39" in text, text
+        assert "head interpolated between keyframes (not tracked) in frames 20–22" in text, text
+        assert "Paler spans" in el("honesty-summary").text and el("honesty").get_attribute("class") == ""
+        d.find_element(By.CSS_SELECTOR, '#lost-bar .interp-span[data-joint="head"]').click()
+        wait_for(lambda: el("frame-number").text == "21", what="the seek to the interpolated span")
+        assert el("joint-head").get_attribute("aria-pressed") == "true"
+        assert "Frame 21: head was not tracked here" in el("honesty-hint").text
+
+        d.execute_script("showHonesty(arguments[0], null);", {**report, "lost_spans": {}, "interpolated_spans": {"head": [[20, 22]]}})
+        assert el("honesty").get_attribute("class") == "ok" and spans("lost-span") == []
+        assert "interpolated between close keyframes" in el("honesty-summary").text
+        assert spans("interp-span") == [("head", 20, 22)] and el("lost-bar").is_displayed()
+    finally:
+        srv.stop()
+
+
 def test_sparse_cue_job_marks_the_lost_spans_and_allow_sparse_goes_on(browser, tmp_path):
     """A cue under 60% valid fails the job (SparseCueError); the failed job keeps the honesty
     report (result.extract.report) beside its message, and the page draws the lost joints, their

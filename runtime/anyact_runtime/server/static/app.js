@@ -342,29 +342,39 @@ function clearHonesty() {
   setText("honesty-hint", "");
 }
 
-function goToSpan(joint, a, b) {
+function goToSpan(joint, a, b, interpolated) {
   const mid = Math.round((a + b) / 2);
   if (JOINTS.includes(joint)) state.active = joint;
   seekTo(mid);
-  const who = JOINTS.includes(joint) ? `${joint} was lost here (frames ${a}–${b})` :
-    `the cue is weak here (frames ${a}–${b})`;
-  setText("honesty-hint", `Frame ${mid}: ${who}. Click ${JOINTS.includes(joint) ? joint : "the joints"} ` +
-    `(and any other joints you can see) to add a keyframe, then re-run.`);
+  if (interpolated) {
+    setText("honesty-hint", `Frame ${mid}: ${joint} was not tracked here (frames ${a}–${b}): it is placed on the ` +
+      `straight line between the keyframes around it. If it is off, click ${joint} where it really is ` +
+      `(a keyframe), then re-run.`);
+  } else {
+    const who = JOINTS.includes(joint) ? `${joint} was lost here (frames ${a}–${b})` :
+      `the cue is weak here (frames ${a}–${b})`;
+    setText("honesty-hint", `Frame ${mid}: ${who}. Click ${JOINTS.includes(joint) ? joint : "the joints"} ` +
+      `(and any other joints you can see) to add a keyframe, then re-run.`);
+  }
   $("honesty").dataset.frame = String(mid);
 }
 
 function spanButton(joint, a, b, cls) {
+  // cls: "" (a joint lost), "weak" (the cue under 60% valid) or "interp" (a joint interpolated
+  // between two close keyframes: in the cue, but not tracked)
+  const interp = cls === "interp";
   const s = document.createElement("button");
   s.type = "button";
-  s.className = "lost-span" + (cls ? " " + cls : "");
+  s.className = interp ? "interp-span" : "lost-span" + (cls ? " " + cls : "");
   s.dataset.joint = joint;
   s.dataset.first = String(a);
   s.dataset.last = String(b);
-  if (JOINTS.includes(joint)) s.style.background = COLOURS[joint];
-  const what = JOINTS.includes(joint) ? `${joint} lost` : "cue weak (< 60% of the joints valid)";
-  s.title = `${what} in frames ${a}–${b}: click to go there and add a keyframe`;
+  if (JOINTS.includes(joint)) s.style.backgroundColor = COLOURS[joint];
+  s.title = interp ? `${joint} interpolated between keyframes in frames ${a}–${b} (not tracked): click to go there and check it` :
+    `${JOINTS.includes(joint) ? `${joint} lost` : "cue weak (< 60% of the joints valid)"} in frames ${a}–${b}: ` +
+    `click to go there and add a keyframe`;
   s.setAttribute("aria-label", s.title);
-  s.addEventListener("click", () => goToSpan(joint, a, b));
+  s.addEventListener("click", () => goToSpan(joint, a, b, interp));
   return s;
 }
 
@@ -378,40 +388,54 @@ function showHonesty(rep, job) {
   const stride = Math.max(1, rep.stride || 1);
   const span = (ab) => [Math.max(0, ab[0]), Math.min(last, ab[1] + stride - 1)];
   const bar = $("lost-bar"), list = $("lost-list");
-  const rows = [];
-  if ((rep.weak_spans || []).length) rows.push(["cue", rep.weak_spans.map(span), "weak"]);
+  const rows = [];  // [joint, lost or weak spans, class, interpolated spans]: one row a joint
+  if ((rep.weak_spans || []).length) rows.push(["cue", rep.weak_spans.map(span), "weak", []]);
   for (const j of JOINTS) {
-    const spans = (rep.lost_spans || {})[j];
-    if (spans && spans.length) rows.push([j, spans.map(span), ""]);
+    const spans = (rep.lost_spans || {})[j] || [], interp = (rep.interpolated_spans || {})[j] || [];
+    if (spans.length || interp.length) rows.push([j, spans.map(span), "", interp.map(span)]);
   }
-  for (const [j, spans, cls] of rows) {
+  for (const [j, spans, cls, interp] of rows) {
     const row = document.createElement("div");
     row.className = "lost-row";
     row.dataset.joint = j;
-    for (const [a, b] of spans) {
-      const s = spanButton(j, a, b, cls);
-      spanStyle(s, a, b);
-      row.appendChild(s);
+    for (const [list, c] of [[interp, "interp"], [spans, cls]]) {
+      for (const [a, b] of list) {
+        const s = spanButton(j, a, b, c);
+        spanStyle(s, a, b);
+        row.appendChild(s);
+      }
     }
     bar.appendChild(row);
   }
   bar.hidden = rows.length === 0;
-  for (const [j, spans] of rows) {
-    const li = document.createElement("li");
-    const vs = (rep.valid_share || {})[j];
-    li.appendChild(document.createTextNode(j === "cue" ? "weak cue (< 60% of the joints valid) in frames " :
-      `${j}${vs !== undefined ? ` (valid ${Math.round(100 * vs)}%)` : ""} lost in frames `));
+  const listSpans = (li, j, spans, cls, interp) => {
     for (const [a, b] of spans.slice(0, 8)) {
       const btn = document.createElement("button");
       btn.type = "button";
-      btn.className = "lost-go";
+      btn.className = cls;
       btn.textContent = a === b ? `${a}` : `${a}–${b}`;
-      btn.addEventListener("click", () => goToSpan(j, a, b));
+      btn.addEventListener("click", () => goToSpan(j, a, b, interp));
       li.appendChild(btn);
     }
     if (spans.length > 8) li.appendChild(document.createTextNode(` and ${spans.length - 8} more`));
-    list.appendChild(li);
+  };
+  for (const [j, spans, , interp] of rows) {
+    const vs = (rep.valid_share || {})[j];
+    if (spans.length) {
+      const li = document.createElement("li");
+      li.appendChild(document.createTextNode(j === "cue" ? "weak cue (< 60% of the joints valid) in frames " :
+        `${j}${vs !== undefined ? ` (valid ${Math.round(100 * vs)}%)` : ""} lost in frames `));
+      listSpans(li, j, spans, "lost-go", false);
+      list.appendChild(li);
+    }
+    if (interp.length) {
+      const li = document.createElement("li");
+      li.appendChild(document.createTextNode(`${j} interpolated between keyframes (not tracked) in frames `));
+      listSpans(li, j, interp, "interp-go", true);
+      list.appendChild(li);
+    }
   }
+  const lostRows = rows.filter((r) => r[1].length).length;
   const sugg = rep.suggest_keyframes || [];
   if (sugg.length) {
     const li = document.createElement("li");
@@ -428,17 +452,23 @@ function showHonesty(rep, job) {
   }
   const share = rep.cue_valid_share;
   const pct = share !== undefined ? `${Math.round(100 * share)}% of the cue is valid` : "the cue is too sparse";
-  $("honesty").className = rows.length ? "" : "ok";
-  setText("honesty-summary", rows.length ?
+  const interpNote = rows.some((r) => r[3].length) ? " Paler spans are joints interpolated between two close " +
+    "keyframes, not tracked: check them there." : "";
+  $("honesty").className = lostRows ? "" : "ok";
+  setText("honesty-summary", lostRows ?
     `${pct} (${Math.round(100 * MIN_VALID)}% needed). Lost spans are marked under the frame slider: click one ` +
-    `to go to its middle frame, click the joints there (a keyframe), then re-run.` :
-    `${pct}: every clicked joint was tracked in every frame.`);
+    `to go to its middle frame, click the joints there (a keyframe), then re-run.` + interpNote :
+    rows.length ? `${pct}: every clicked joint was tracked in every frame, or interpolated between close ` +
+    `keyframes where the tracker lost it.` + interpNote : `${pct}: every clicked joint was tracked in every frame.`);
   $("rerun").hidden = !state.file;
   $("honesty").hidden = false;
 }
 
 function reportOf(job) {
-  if (job.status === "done") return ((job.result || {}).extract || {}).report || null;
+  if (job.status === "done") {
+    const ex = (job.result || {}).extract || {};
+    return ex.report ? { ...ex.report, interpolated_spans: ex.interpolated_spans || {} } : null;
+  }
   if (job.status === "failed") return ((job.result || {}).extract || {}).report || parseSparseMessage(job.message);
   return null;
 }
