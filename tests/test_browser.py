@@ -404,7 +404,8 @@ def test_interpolated_spans_are_marked_apart_from_the_lost_ones(browser, tmp_pat
         assert el("joint-head").get_attribute("aria-pressed") == "true"
         assert "Frame 21: head was not tracked here" in el("honesty-hint").text
 
-        d.execute_script("showHonesty(arguments[0], null);", {**report, "lost_spans": {}, "interpolated_spans": {"head": [[20, 22]]}})
+        only_interp = {**report, "lost_spans": {}, "interpolated_spans": {"head": [[20, 22]]}}
+        d.execute_script("showHonesty(arguments[0], null);", only_interp)
         assert el("honesty").get_attribute("class") == "ok" and spans("lost-span") == []
         assert "interpolated between close keyframes" in el("honesty-summary").text
         assert spans("interp-span") == [("head", 20, 22)] and el("lost-bar").is_displayed()
