@@ -83,3 +83,14 @@ def test_finds_the_joints_of_a_synthetic_person(tmp_path):
     hit = (np.hypot(*(joints - gt).transpose(2, 0, 1)) <= 0.1 * diag[:, None]) & mask & vis
     assert hit.sum() / vis.sum() >= 0.7  # 0.84 measured; the capsule figure is not a real person
     assert hit[:, 0].mean() >= 0.9  # the root
+
+
+def test_extract_cue_runs_blazepose_as_the_human_head(tmp_path):
+    """The router's human head is BlazePose (its own landmark tracking, no crop search): a forced
+    human path over a rendered person gives a cue from it, rooted in most frames."""
+    from anyact_runtime.testing.synthetic import procedural_figure, render_clip
+    from anyact_runtime.vfe.router import extract_cue
+    clip = render_clip(procedural_figure(30), tmp_path / "person.mp4")
+    cue, info = extract_cue(clip.path, path="human", allow_sparse=True)
+    assert info["path"] == "human" and cue.num_frames == 30
+    assert cue.mask[:, 0].mean() >= 0.7  # 0.8 measured (the first crop from the synthetic human head)

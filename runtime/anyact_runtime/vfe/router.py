@@ -232,7 +232,7 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
             cue, res["reanchor"] = reanchor_clip(video, cue, stats.confidence, kfs, info, first, stop, stride,
                                                  model_dir=model_dir, progress=progress)
     else:
-        from .heads import RESEARCH_SECONDS, detect_clip
+        from .heads import RESEARCH_SECONDS, KeypointHead, detect_clip
         heads = _heads(model_dir, None if path == "auto" else (path,))  # a forced head loads alone
         scores = None
         kind = path
@@ -242,7 +242,8 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
         with progress.stage(f"{kind} keypoints", len(range(first, stop, stride))) as tick:
             joints, mask, _ = detect_clip(heads[kind], (f for _, f in iter_frames(video, stride, info=info, start=first,
                                                                                     stop=stop)), fps,
-                                          progress=tick, research_seconds=RESEARCH_SECONDS)
+                                          progress=tick,  # BlazePose follows its own landmarks: no search
+                                          research_seconds=RESEARCH_SECONDS if isinstance(heads[kind], KeypointHead) else None)
         if not mask[:, 0].any():
             raise AnyActError(f"{video}: the root (hips) was never found by the {kind} head, so no cue can be "
                               f"made: {KEYPOINT_HELP}")
