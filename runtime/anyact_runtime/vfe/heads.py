@@ -9,8 +9,8 @@ its height the keypoint's confidence (trained towards 0 where the keypoint is ou
 image; a keypoint hidden by the body is still located, as COCO labels occluded joints).
 
 Detection on a frame is a search, then a refinement. The search runs the head on the whole frame
-letterboxed to S x S and on square tiles as high as the frame along its long side (a character
-that fills a fifth of a wide frame is twice as large in a tile); each candidate's confident
+letterboxed to S x S and on square tiles as high as the frame along its long side (in a 16:9
+frame a character is 1.8 times as large in a tile as in the letterboxed frame); each candidate's confident
 keypoints place a square crop, which is run again at full head resolution, and the candidate
 whose refined keypoints are the most confident (mean over all K) wins. A crop is the keypoints'
 extent times the card's ``crop_margin``, measured on the head's own training renders
