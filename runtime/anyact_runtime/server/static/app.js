@@ -398,8 +398,8 @@ function showHonesty(rep, job) {
     const row = document.createElement("div");
     row.className = "lost-row";
     row.dataset.joint = j;
-    for (const [list, c] of [[interp, "interp"], [spans, cls]]) {
-      for (const [a, b] of list) {
+    for (const [group, c] of [[interp, "interp"], [spans, cls]]) {
+      for (const [a, b] of group) {
         const s = spanButton(j, a, b, c);
         spanStyle(s, a, b);
         row.appendChild(s);
