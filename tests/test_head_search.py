@@ -1,7 +1,7 @@
 """Path B's search and crop (no graph: a stub head that answers like a keypoint head would): the
 tiles find a character too small for the whole-frame pass, the crop is the card's margin times
 the keypoints' extent, the periodic search leaves a crop that locked onto a weaker look-alike,
-and the framing measurement that gives the card its margin."""
+and the card field that holds the margin (the measurement itself: tests/test_framing.py)."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +9,6 @@ import pytest
 
 from anyact_runtime.cards import DEFAULT_CROP_MARGIN, CardError, HeadCard
 from anyact_runtime.vfe.heads import KeypointHead, detect_clip, search_boxes
-from anyact_training.synth.framing import framing, keypoint_extent
 
 W, H = 1280, 720
 SIZE = 150.0  # both characters' keypoint extent in frame pixels
@@ -111,18 +110,3 @@ def test_head_card_crop_margin_default_range_and_round_trip(tmp_path):
             HeadCard.from_dict({"input_size": 64, "stride": 4, "keypoints": names, "crop_margin": bad})
     with pytest.raises(CardError, match="crop_margin"):
         HeadCard.from_dict({"input_size": 64, "stride": 4, "keypoints": names, "crop_margin": "wide"})
-
-
-def test_framing_known_answer():
-    kp = np.zeros((4, 5, 2))
-    vis = np.ones((4, 5), bool)
-    for i, side in enumerate((20.0, 40.0, 60.0, 80.0)):  # a 100-px image, box sides 20..80 px
-        kp[i, 1] = (side, side / 2)
-    vis[3, 2:] = False  # two visible keypoints: not measured
-    np.testing.assert_allclose(keypoint_extent(kp, vis, 100.0), [0.2, 0.4, 0.6])
-    rec = framing(kp, vis, 100.0)
-    assert rec["images"] == 3 and rec["extent_median"] == pytest.approx(0.4) and rec["crop_margin"] == pytest.approx(2.5)
-    with pytest.raises(ValueError, match="3 visible"):
-        framing(kp, np.zeros((4, 5), bool), 100.0)
-    with pytest.raises(ValueError, match="expected"):
-        keypoint_extent(kp[0], vis[0], 100.0)
