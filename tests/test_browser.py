@@ -105,6 +105,14 @@ def open_page(d, srv):
     return el
 
 
+def upload_clip(el, clip_path):
+    """Choose the 40-frame ``webm_clip`` in the page's file input; returns once the server has
+    probed it and its first frame is drawn."""
+    el("video-file").send_keys(str(clip_path))
+    wait_for(lambda: "40 frames" in el("video-info").text, what="the probe")
+    wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+
+
 def clip_clicker(d, el, clip):
     """click_at(x, y): a click on the overlay at the clip's native pixel (x, y)."""
     from selenium.webdriver.common.action_chains import ActionChains
@@ -132,9 +140,7 @@ def test_upload_click_submit_download(browser, tmp_path):
         d.get(f"http://127.0.0.1:{srv.port}/")
         el = lambda i: d.find_element(By.ID, i)  # noqa: E731
         wait_for(lambda: "ready" in el("health").text, what="the health line")
-        el("video-file").send_keys(str(clip_path))
-        wait_for(lambda: "40 frames" in el("video-info").text, what="the probe")
-        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+        upload_clip(el, clip_path)
 
         # scrub to frame 10 with the keyboard on the range input
         frame = 10
@@ -290,9 +296,7 @@ def test_lost_spans_on_the_scrub_bar_and_a_keyframe_there(browser, tmp_path):
         d = browser
         el = open_page(d, srv)
         assert not el("lost-bar").is_displayed() and not el("honesty").is_displayed()
-        el("video-file").send_keys(str(clip_path))
-        wait_for(lambda: "40 frames" in el("video-info").text, what="the probe")
-        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+        upload_clip(el, clip_path)
         click_at = clip_clicker(d, el, clip)
 
         names = [n for n in ("root", "head", "l_elbow", "r_elbow", "r_wrist", "l_knee", "r_knee")
@@ -379,8 +383,7 @@ def test_interpolated_spans_are_marked_apart_from_the_lost_ones(browser, tmp_pat
     try:
         d = browser
         el = open_page(d, srv)
-        el("video-file").send_keys(str(clip_path))
-        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+        upload_clip(el, clip_path)
         report = {"cue_valid_share": 0.9, "valid_share": {"l_wrist": 0.75}, "lost_spans": {"l_wrist": [[30, 39]]},
                   "weak_spans": [], "suggest_keyframes": []}
         job = {"status": "done", "result": {"extract": {"report": report,
@@ -425,8 +428,7 @@ def test_sparse_cue_job_marks_the_lost_spans_and_allow_sparse_goes_on(browser, t
     try:
         d = browser
         el = open_page(d, srv)
-        el("video-file").send_keys(str(clip_path))
-        wait_for(lambda: el("stage").get_attribute("data-ready") == "1", what="the first frame")
+        upload_clip(el, clip_path)
         click_at = clip_clicker(d, el, clip)
         W, H = clip.size
 

@@ -12,11 +12,10 @@ each, its frames per second and their ratio are printed.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
+from .bench_reanchor import clip_bench_parser, finish, save_json
 from .eval_vfe import REFERENCE, load_reference, reference_clips
 
 __all__ = ["bench_heads", "main"]
@@ -48,23 +47,14 @@ def bench_heads(shared: Path, kind: str = "animal", repeats: int = 2, clips=None
         out["clips"][clip] = row
         log(f"{clip:24s} {kind} head, {len(frames)} frames: crop followed {row['follow_fps']:6.1f} fps; searching every "
             f"{RESEARCH_SECONDS} s {row['search_fps']:6.1f} fps (x{row['ratio']:.2f})")
-    if not out["clips"]:
-        log(f"no reference clip under {shared / 'data' / 'videos'}: nothing timed")
-    return out
+    return finish(out, shared, log)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--shared", default="../shared")
+    ap = clip_bench_parser(__doc__, repeats=2)
     ap.add_argument("--kind", choices=("human", "animal"), default="animal")
-    ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--clip", action="append", default=None, help="only these clips (file names)")
-    ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    res = bench_heads(Path(args.shared), args.kind, args.repeats, args.clip, args.threads)
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    save_json(bench_heads(Path(args.shared), args.kind, args.repeats, args.clip, args.threads), args.json)
     return 0
 
 

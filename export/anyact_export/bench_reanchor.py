@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .eval_vfe import REFERENCE, load_reference, reference_clips, reference_keyframes
 
-__all__ = ["bench_reanchor", "main"]
+__all__ = ["bench_reanchor", "finish", "clip_bench_parser", "save_json", "main"]
 
 
 def bench_reanchor(shared: Path, repeats: int = 3, clips=None, threads: int = 2, log=print) -> dict:
@@ -46,22 +46,36 @@ def bench_reanchor(shared: Path, repeats: int = 3, clips=None, threads: int = 2,
         out["clips"][clip] = row
         log(f"{clip:24s} reanchor off {row['off_s']:6.2f} s, on {row['on_s']:6.2f} s: x{row['ratio']:.2f} "
             f"(detector used: {used})")
+    return finish(out, shared, log)
+
+
+def finish(out: dict, shared: Path, log=print) -> dict:
+    """Says so when no reference clip was found under ``shared``; returns ``out``."""
     if not out["clips"]:
         log(f"no reference clip under {shared / 'data' / 'videos'}: nothing timed")
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def clip_bench_parser(doc: str, repeats: int) -> argparse.ArgumentParser:
+    """The arguments every bench over the reference clips takes: --shared, --repeats, --threads,
+    --clip (repeatable) and --json."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--shared", default="../shared")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=repeats)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--clip", action="append", default=None, help="only these clips (file names)")
     ap.add_argument("--json", default=None)
-    args = ap.parse_args(argv)
-    res = bench_reanchor(Path(args.shared), args.repeats, args.clip, args.threads)
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    return ap
+
+
+def save_json(res: dict, path: str | None) -> None:
+    if path:
+        Path(path).write_text(json.dumps(res, indent=1) + "\n")
+
+
+def main(argv=None) -> int:
+    args = clip_bench_parser(__doc__, repeats=3).parse_args(argv)
+    save_json(bench_reanchor(Path(args.shared), args.repeats, args.clip, args.threads), args.json)
     return 0
 
 
