@@ -34,7 +34,11 @@ weak, never over a confident track:
    those clips, the only real footage here).
 2. **Over the clip** its crop is placed by the track (:func:`track_box`: the tracked joints' box,
    at least :data:`TRACK_CROP_MIN` of the clicked diagonal, enlarged by the head's card ``crop_margin``), so
-   it looks where the clicked character is. A detection replaces a tracked joint only where the
+   it looks where the clicked character is. On frames where the tracker's coherence gate fired
+   (:mod:`.coherence`: some tracks had left the character) or too little is tracked to place a
+   crop, the head also searches the whole frame (``KeypointHead.detect``) and the more confident
+   answer is used (walkway dog from frame-0 keypoints, ``make eval-vfe-real``: 0.272 -> 0.337).
+   A detection replaces a tracked joint only where the
    track's own confidence is under :data:`TRACK_TRUST` (on the dogs, from frame-0 keypoints, such joints are right 3 times
    in 53, ``python -m anyact_export.eval_track_confidence``) or the joint was lost
    (:func:`fill_low_confidence`); the tracker's confident joints and the clicks are kept.
@@ -269,9 +273,11 @@ def reanchor_with_blazepose(video, cue, keyframes, info, first: int, stop: int, 
 
 
 def reanchor_with_animal_head(video, cue, conf, keyframes, info, first: int, stop: int, stride: int,
-                              model_dir=None, progress=None):
+                              model_dir=None, progress=None, doubt=None):
     """Fill the weak parts of a tracked cue (``conf``: the tracker's (F, 10) confidence) with the
-    animal head, if it agrees with the clicks (module docstring). Returns ``(cue, report)``."""
+    animal head, if it agrees with the clicks (module docstring). ``doubt``: (F,) bool frames where
+    the track may have left the character (the tracker's coherence gate fired there); the head also
+    searches the whole frame there. Returns ``(cue, report)``."""
     from ..cue.cue import Cue
     from ..cue.keypoint_sets import to_cue
     from ..progress import QUIET
@@ -313,21 +319,31 @@ def reanchor_with_animal_head(video, cue, conf, keyframes, info, first: int, sto
     # the head runs only on frames with a joint it may fill (the result is the same as running it everywhere)
     weak = ((~cue.mask | (np.asarray(conf) < TRACK_TRUST)) & ~keep).any(1)
     want = [first + i * stride for i in np.flatnonzero(weak)]
+    doubt = np.zeros(n, bool) if doubt is None else np.asarray(doubt, bool)
+    searched = 0
     with (progress or QUIET).stage("re-anchoring on the animal head", len(want)) as tick:
         for f, frame in iter_frames(video, frames=want, info=info, max_seconds=None):
             i = (f - first) // stride
             box = track_box(cue.joints[i], cue.mask[i], diag, head.crop_margin)
+            p = c = None
             if box is not None:
                 p, c = head.detect_in(frame, box)
+            if box is None or doubt[i]:  # the track may be off the character: look for it in the whole frame too
+                ps, cs, _ = head.detect(frame, THRESHOLD, None)
+                searched += 1
+                if p is None or cs.mean() > c.mean():
+                    p, c = ps, cs
+            if p is not None:
                 jp, jc = to_cue(p[None], c[None], "animal", THRESHOLD)
                 dj[i], dm[i] = jp[0], jc[0] >= THRESHOLD
             tick(1)
     joints, mask, stats = fill_low_confidence(cue.joints, cue.mask, conf, dj, dm, keep, ag.swapped)
-    report.update(stats, frames_detected=len(want))
+    report.update(stats, frames_detected=len(want), frames_searched=searched)
     return Cue(joints=joints, mask=mask, fps=cue.fps, size=cue.size), report
 
 
-def reanchor_clip(video, cue, conf, keyframes, info, first: int, stop: int, stride: int, model_dir=None, progress=None):
+def reanchor_clip(video, cue, conf, keyframes, info, first: int, stop: int, stride: int, model_dir=None, progress=None,
+                  doubt=None):
     """``extract_cue(..., reanchor=True)``: BlazePose where it agrees with the clicks, else the
     animal head where it does, else the track unchanged. Returns ``(cue, report)``; ``report`` is
     the detector used (or the last one tried), with the refusals of the ones before it under
@@ -338,7 +354,7 @@ def reanchor_clip(video, cue, conf, keyframes, info, first: int, stop: int, stri
     if not report["used"]:
         refused.append({k: report[k] for k in ("detector", "reason")})
         out, report = reanchor_with_animal_head(video, cue, conf, keyframes, info, first, stop, stride,
-                                                model_dir=model_dir, progress=progress)
+                                                model_dir=model_dir, progress=progress, doubt=doubt)
     if refused:
         report["refused"] = refused
     return out, report

@@ -227,10 +227,14 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
             res["interpolated_spans"] = {n: [[int(first + a * stride), int(first + b * stride)]
                                              for a, b in _spans(stats.interpolated[:, j])]
                                          for n, j in zip(given, gi) if stats.interpolated[:, j].any()}
+        if stats.gated is not None:  # tracked entries masked because they had left the character
+            gi = [CUE_JOINT_NAMES.index(n) for n in given]
+            res["gated_share"] = round(float(stats.gated[:, gi].mean()), 3) if gi else 0.0
         if reanchor:
             from .anchor import reanchor_clip
+            doubt = stats.gated.any(1) if stats.gated is not None else None
             cue, res["reanchor"] = reanchor_clip(video, cue, stats.confidence, kfs, info, first, stop, stride,
-                                                 model_dir=model_dir, progress=progress)
+                                                 model_dir=model_dir, progress=progress, doubt=doubt)
     else:
         from .heads import RESEARCH_SECONDS, KeypointHead, detect_clip
         heads = _heads(model_dir, None if path == "auto" else (path,))  # a forced head loads alone

@@ -52,6 +52,7 @@ class TrackerParams:
     min_confidence: float = 0.1   # joints below this confidence are masked
     gap_fill_seconds: float | None = 1.0  # lost between two of its keyframes at most this far apart: interpolated (None: never)
     root_fallback: bool = True    # estimate a lost root from the other joints' tracks
+    coherence_gate: float | None = 2.0  # joints outside the best group fitting in this x the clicked extent: masked (None: off)
 
     def __post_init__(self) -> None:
         for name in ("win_size", "pred_win", "ncc_patch", "patch_win"):
@@ -64,6 +65,8 @@ class TrackerParams:
             raise ValueError(f"max_short_side must be >= 32 or None, got {self.max_short_side}")
         if self.gap_fill_seconds is not None and not self.gap_fill_seconds >= 0:
             raise ValueError(f"gap_fill_seconds must be >= 0 or None, got {self.gap_fill_seconds}")
+        if self.coherence_gate is not None and not self.coherence_gate > 0:
+            raise ValueError(f"coherence_gate must be > 0 or None, got {self.coherence_gate}")
         if self.method not in ("patch", "point"):
             raise ValueError(f"method must be 'patch' or 'point', got {self.method!r}")
         if self.patch_grid < 2 or self.min_good < 1:

@@ -128,6 +128,7 @@ from ..cue.cue import Cue
 from ..cue.keypoints import Keyframe, keyframes_to_dict, load_keypoints
 from ..errors import AnyActError
 from ..motion.skeleton import CUE_JOINT_NAMES
+from .coherence import coherence_gate, keyframe_extents
 from .patch_tracker import PatchState, PatchTracker, patch_radius
 from .point_tracker import PointState, PointTracker
 from .root_fallback import root_fallback
@@ -173,6 +174,7 @@ class TrackStats:
     root_estimated: np.ndarray | None = None   # (N,) frames whose root comes from the other joints
     recovered: dict | None = None              # per joint, how often a lost track was re-acquired
     interpolated: np.ndarray | None = None     # (N, 10) entries placed between two keyframes (gap_fill_seconds)
+    gated: np.ndarray | None = None            # (N, 10) entries masked by the coherence gate (off the character)
     method: str = "patch"
 
     @property
@@ -333,12 +335,18 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
                                   drift=p.drift_correction, radius=radius if patch else None)
     if patch:
         mask &= conf >= p.min_confidence
+    gated = np.zeros(mask.shape, bool)
+    if p.coherence_gate is not None:
+        clicked = np.zeros(mask.shape, bool)
+        for k in kfs:
+            clicked[pos_of[k.frame], [CUE_JOINT_NAMES.index(n) for n in k.points]] = True
+        mask, gated = coherence_gate(joints, mask, conf, keyframe_extents(frames, kfs), p.coherence_gate, clicked)
     filled = np.zeros(mask.shape, bool)
     if p.gap_fill_seconds is not None:
         joints, mask, conf, filled = fill_gaps(frames, kfs, joints, mask, conf, round(p.gap_fill_seconds * info.fps),
                                                p.min_confidence)
     grid = np.array([(f - start_frame) % stride == 0 for f in frames])
-    joints, mask, conf, filled = joints[grid], mask[grid], conf[grid], filled[grid]
+    joints, mask, conf, filled, gated = joints[grid], mask[grid], conf[grid], filled[grid], gated[grid]
     est = np.zeros(len(joints), bool)
     if patch and p.root_fallback:
         joints, mask, conf, est = root_fallback(joints, mask, conf, info.fps / stride)
@@ -360,5 +368,5 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
         fps=cue.num_frames / seconds if seconds > 0 else float("inf"), scale=float(sx),
         buffer=buffer_kind, keyframes=len(kfs), confidence=conf.astype(np.float32), root_estimated=est,
         recovered={nm: int(recovered[j]) for j, nm in enumerate(CUE_JOINT_NAMES)}, method=p.method,
-        interpolated=filled)
+        interpolated=filled, gated=gated & ~mask)
     return cue, stats
