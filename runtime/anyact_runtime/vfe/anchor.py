@@ -37,7 +37,8 @@ weak, never over a confident track:
    it looks where the clicked character is. On frames where the tracker's coherence gate fired
    (:mod:`.coherence`: some tracks had left the character) or too little is tracked to place a
    crop, the head also searches the whole frame (``KeypointHead.detect``) and the more confident
-   answer is used (walkway dog from frame-0 keypoints, ``make eval-vfe-real``: 0.272 -> 0.337).
+   answer is used (with the gate, the walkway dog from frame-0 keypoints goes 0.228 -> 0.337,
+   ``make eval-vfe-real``).
    A detection replaces a tracked joint only where the
    track's own confidence is under :data:`TRACK_TRUST` (on the dogs, from frame-0 keypoints, such joints are right 3 times
    in 53, ``python -m anyact_export.eval_track_confidence``) or the joint was lost
