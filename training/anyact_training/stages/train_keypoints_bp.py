@@ -36,6 +36,7 @@ from anyact_runtime.vfe.heads import decode_heatmaps
 from ..common import train_loop
 from ..errors import TrainingError, run_main
 from ..models.keypoint_head import FeatureHead, FeatureHeadConfig, gaussian_targets, heatmap_loss
+from ..synth.bystanders import paste_bystanders
 from .train_keypoints import NEG_SHARE, augment, flip_perm, load_split, pck
 
 FINE = "model_1/model/add_11/add"     # (1, 32, 64, 64): feeds the landmark graph's heatmap conv
@@ -72,6 +73,15 @@ def features(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     sess = session(cut_backbone(out / "backbone.onnx"))  # the runtime's session options (2 threads)
     torch.set_num_threads(args.threads)
+    people = None
+    if args.bystanders > 0:  # people pasted beside the animals (synth/bystanders.py)
+        src = args.bystander_source or args.data
+        z = np.load(src / "human_train.npz")
+        if "masks" not in z:
+            raise TrainingError(f"{src}/human_train.npz has no figure masks: render it again with this code "
+                                f"(python -m anyact_training.synth.keypoints --kinds human ...)")
+        people = (z["images"], z["masks"])
+    pasted = 0
     for kind in args.kinds:
         perm = flip_perm(kind)
         for split in ("train", "val"):
@@ -87,7 +97,12 @@ def features(args) -> int:
                 j = slice(i, min(i + 64, n))
                 if split == "train":
                     rng = np.random.default_rng([args.seed, 0 if kind == "animal" else 1, i])
-                    x, k2, f2 = augment(d["images"][j], kp[j], inf[j], rng, perm, tuple(args.scale))
+                    imgs = d["images"][j]
+                    if people is not None and kind == "animal":
+                        imgs, got = paste_bystanders(imgs, kp[j], inf[j], *people,
+                                                     np.random.default_rng([args.seed, 2, i]), args.bystanders)
+                        pasted += int(got.sum())
+                    x, k2, f2 = augment(imgs, kp[j], inf[j], rng, perm, tuple(args.scale))
                     x, kp[j], inf[j] = x.numpy(), k2.numpy(), f2.numpy()
                     # the visible flags are not warped by augment: keep those still in frame
                     vis[j] = vis[j] & inf[j]
@@ -97,7 +112,9 @@ def features(args) -> int:
             fine.flush()
             coarse.flush()
             np.savez(out / f"{kind}_{split}.npz", keypoints=kp, visible=vis, in_frame=inf)
-            print(f"{kind}_{split}: {n} images, {time.time() - t0:.0f} s", flush=True)
+            print(f"{kind}_{split}: {n} images, {time.time() - t0:.0f} s"
+                  + (f", {pasted} with a bystander" if people is not None and kind == "animal" and split == "train" else ""),
+                  flush=True)
     return 0
 
 
@@ -201,6 +218,10 @@ def main(argv=None) -> int:
     f.add_argument("--scale", type=float, nargs=2, default=[0.75, 1.25],
                    help="augmentation zoom range (below 1: the character smaller, as in a whole-frame pass)")
     f.add_argument("--limit", type=int, default=None, help="at most this many images per set")
+    f.add_argument("--bystanders", type=float, default=0.0,
+                   help="share of the animal train images that get a rendered person pasted beside the animal")
+    f.add_argument("--bystander-source", type=Path, default=None,
+                   help="folder whose human_train.npz (with masks) gives the people (default: --data)")
     f.add_argument("--threads", type=int, default=2)
     f.add_argument("--seed", type=int, default=0)
     f.set_defaults(fn=features)

@@ -169,6 +169,7 @@ def _render_split(renderer: SynthRenderer, kind: str, n: int, seed: int, split_i
     vis = np.zeros((n, 17), bool)
     inf = np.zeros((n, 17), bool)
     species = []
+    masks = np.zeros((n, s, (s + 7) // 8), np.uint8) if kind == "human" else None  # figure pixels, bit-packed
     kind_id = 0 if kind == "human" else 1
     for i in range(n):
         rng = np.random.default_rng([seed, kind_id, split_id, i])
@@ -178,18 +179,24 @@ def _render_split(renderer: SynthRenderer, kind: str, n: int, seed: int, split_i
             smp = renderer.animal_sample(rng)
             species.append(smp.figure.species)
         images[i], kps[i], vis[i], inf[i] = smp.image, smp.keypoints, smp.visible, smp.in_frame
+        if masks is not None:
+            masks[i] = np.packbits(smp.mask, axis=-1)
         counter[0] += 1
         if progress and counter[0] % 500 == 0:
             progress(f"{counter[0]} images, {time.time() - counter[1]:.0f} s")
-    return dict(images=images, keypoints=kps, visible=vis, in_frame=inf,
-                species=np.array(species if species else ["human"] * n))
+    out = dict(images=images, keypoints=kps, visible=vis, in_frame=inf,
+               species=np.array(species if species else ["human"] * n))
+    if masks is not None:  # the human figures' pixels: cut-outs for the animal head's bystanders (synth/bystanders.py)
+        out["masks"] = masks
+    return out
 
 
 def build_dataset(out: Path, processed: Path, n_train: int, n_val: int, seed: int = 0, size: int = DEFAULT_SIZE,
                   progress: Callable[[str], None] | None = None, kinds: tuple[str, ...] = ("human", "animal")) -> dict:
     """Writes out/human_{train,val}.npz and out/animal_{train,val}.npz with arrays images
     (N, S, S, 3) uint8, keypoints (N, 17, 2) float32, visible (N, 17) bool (plus in_frame
-    (N, 17) bool and species (N,) str), and out/meta.json (counts, seconds, ms per image, species
+    (N, 17) bool and species (N,) str; the human sets also masks (N, S, ceil(S / 8)) uint8, the
+    figure pixels bit-packed along x), and out/meta.json (counts, seconds, ms per image, species
     histogram, visibility rates). ``n_train``/``n_val`` are per head. Human train images come from
     the 'train' split takes, val from the 'val' split. Deterministic for a seed (every sample has
     its own generator seeded by (seed, head, split, index)). ``kinds`` restricts the build to
