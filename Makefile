@@ -215,6 +215,23 @@ export-vfe-bp: $(VENV)/.full render-deps
 	$(PY) -m anyact_export.vfe_bp --run $(BP_RUN) --out $(BP_OUT)
 	$(PY) -m anyact_training.synth.framing --kind animal --card $(BP_OUT)/animal.json -n 1000
 
+# issue 11 §5, session 13: do people pasted beside the animals (synth/bystanders.py) keep the
+# animal head off the owner? The same 3000 animal renders (+1000 human negatives) with and without
+# a person beside half of them, 1000 steps each, then the head over the four animal clips
+BYS ?= $(DATA)/vfe_bys
+.PHONY: vfe-bp-bystander-ab
+vfe-bp-bystander-ab: $(VENV)/.full data render-deps
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.keypoints --processed $(DATA)/processed --out $(BYS) --size 256 --kinds animal --train 3000 --val 300
+	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.keypoints --processed $(DATA)/processed --out $(BYS) --size 256 --kinds human --train 1000 --val 100
+	$(PY) -m anyact_training.stages.train_keypoints_bp features --data $(BYS) --out $(BYS)_fA --threads 1
+	$(PY) -m anyact_training.stages.train_keypoints_bp features --data $(BYS) --out $(BYS)_fB --kinds animal --bystanders 0.5 --threads 1
+	for f in $(BYS)_fA/human_*; do ln -sf $$(realpath $$f) $(BYS)_fB/; done
+	for x in A B; do \
+	  $(PY) -m anyact_training.stages.train_keypoints_bp train --kind animal --features $(BYS)_f$$x --out runs/bp_bys_$$x --steps 1000 --threads 1 && \
+	  $(PY) -m anyact_export.vfe_bp --run runs/bp_bys_$$x --out runs/bp_bys_$$x/vfe && \
+	  $(PY) -m anyact_training.synth.framing --kind animal --card runs/bp_bys_$$x/vfe/animal.json -n 1000 || exit 1; done
+	$(PY) -m anyact_export.eval_head_boxcrop --whole-clip --shared $(SHARED) --models runs/bp_bys_A runs/bp_bys_B models
+
 eval-vfe: $(VENV)/.full
 	$(PY) -m anyact_training.eval.vfe --shared $(SHARED) --out results/vfe.md
 	$(PY) -m anyact_export.eval_vfe --shared $(SHARED) --out results/vfe_real.md

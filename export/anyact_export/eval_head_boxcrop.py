@@ -1,6 +1,12 @@
 """The animal head on crops around the ANNOTATED box (localisation alone, no finding the animal).
 
     python -m anyact_export.eval_head_boxcrop --models models [other model folders ...]
+    python -m anyact_export.eval_head_boxcrop --whole-clip --models models [...]
+
+With ``--whole-clip`` the head instead runs over each whole clip as the product runs it (finding
+the animal included: the search, repeated every 0.5 s), scored like ``make eval-vfe-real``'s
+"animal head" row; it compares model folders (e.g. the bystander A/B, ``make vfe-bp-bystander-ab``)
+without the other rows.
 
 Per animal clip of the reference set: on every annotated frame the head runs once on a square
 crop ``BOX_MARGIN`` x the longer side of the annotated box, centred on it; its cue joints are
@@ -18,7 +24,7 @@ from anyact_runtime.cue.keypoint_sets import to_cue
 from anyact_runtime.vfe.heads import THRESHOLD, KeypointHead
 from anyact_runtime.vfe.video import iter_frames, probe
 
-from .eval_vfe import frame_score, load_reference
+from .eval_vfe import frame_score, load_reference, run_head, score
 
 # The crop side over the annotated box's longer side: 1.35, the runtime's keypoint margin before
 # session 12 (the README's numbers). The annotated box is the figure's outline, not its keypoints'
@@ -46,12 +52,20 @@ def main(argv=None) -> int:
     ap.add_argument("--shared", type=Path, default=Path("../shared"))
     ap.add_argument("--models", nargs="+", default=["models"], help="model folders (each with vfe/animal.*)")
     ap.add_argument("--margin", type=float, default=BOX_MARGIN, help=f"crop side / the box's longer side (default {BOX_MARGIN})")
+    ap.add_argument("--whole-clip", action="store_true", help="the head over each whole clip instead (eval-vfe-real row)")
     args = ap.parse_args(argv)
     ref = load_reference()
     for d in args.models:
         head = KeypointHead("animal", Path(d) / "vfe")
-        row = [f"{c} {boxcrop_pck(head, args.shared / 'data' / 'videos' / c, ref['clips'][c], args.margin):.3f}" for c in CLIPS]
-        print(d, "; ".join(row), flush=True)
+        pcks = []
+        for c in CLIPS:
+            video = args.shared / "data" / "videos" / c
+            if args.whole_clip:
+                j, m, _ = run_head(video, head)
+                pcks.append(score(ref["clips"][c], j, m)["pck"])
+            else:
+                pcks.append(boxcrop_pck(head, video, ref["clips"][c], args.margin))
+        print(d, "; ".join(f"{c} {p:.3f}" for c, p in zip(CLIPS, pcks)), f"; mean {sum(pcks) / len(pcks):.3f}", flush=True)
     return 0
 
 
