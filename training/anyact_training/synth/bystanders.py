@@ -1,13 +1,13 @@
 """Bystanders for the animal head's training images: a rendered person pasted beside the animal.
 
 On real footage a pet is often filmed with its owner: on the walkway dog the animal head, trained on
-animals alone (and on people alone as negatives), finds the woman instead of the dog in about
-half the frames. A training image with a person *beside* the animal, and only the animal
+animals alone (and on people alone as negatives), takes the woman for the dog in several of the
+frames looked at. A training image with a person *beside* the animal, and only the animal
 labelled, says "the person is not the animal" where it matters: in the same crop.
 
 :func:`paste_bystanders` takes animal renders (uint8 (B, S, S, 3), their keypoints and in-frame
 flags) and, for each with probability ``share``, pastes a person cut out of a human render (its
-figure mask, stored by :mod:`.keypoints` for the human sets) at a random size
+figure mask, occluders included, stored by :mod:`.keypoints` for the human sets) at a random size
 (:data:`SCALE` x its rendered size), standing on the animal's ground line (the lowest in-frame
 keypoint, +- :data:`GROUND_JITTER` of the side) and entirely to its left or right: the person's box
 never overlaps the box of the animal's in-frame keypoints, so no animal keypoint is covered. It
