@@ -199,14 +199,17 @@ export-vfe: $(VENV)/.full render-deps
 # issue 11 §5: the animal head on frozen BlazePose-lite features (train_keypoints_bp.py): 256-px
 # renders (two animal seeds, human negatives), backbone features once, the head, one graph + card
 BP_RUN ?= runs/keypoints_animal_bp16k
+# share of the animal renders with a person pasted beside them (synth/bystanders.py); 0 = the shipped head's data
+BYSTANDERS ?= 0
 BP_OUT ?= models/vfe
 .PHONY: vfe-bp-data train-vfe-bp export-vfe-bp
 vfe-bp-data: $(VENV)/.full data render-deps
 	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.keypoints --processed $(DATA)/processed --out $(DATA)/vfe_animal256 --size 256 --kinds animal --train 8000 --val 600
 	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.keypoints --processed $(DATA)/processed --out $(DATA)/vfe_animal256 --size 256 --kinds human --train 2000 --val 200
 	PYOPENGL_PLATFORM=osmesa $(PY) -m anyact_training.synth.keypoints --processed $(DATA)/processed --out $(DATA)/vfe_animal256_s1 --size 256 --kinds animal --train 8000 --val 0 --seed 1
-	$(PY) -m anyact_training.stages.train_keypoints_bp features --data $(DATA)/vfe_animal256 --out $(DATA)/vfe_bp
-	$(PY) -m anyact_training.stages.train_keypoints_bp features --data $(DATA)/vfe_animal256_s1 --out $(DATA)/vfe_bp_s1 --kinds animal --seed 1
+	$(PY) -m anyact_training.stages.train_keypoints_bp features --data $(DATA)/vfe_animal256 --out $(DATA)/vfe_bp --bystanders $(BYSTANDERS)
+	$(PY) -m anyact_training.stages.train_keypoints_bp features --data $(DATA)/vfe_animal256_s1 --out $(DATA)/vfe_bp_s1 --kinds animal --seed 1 \
+	  --bystanders $(BYSTANDERS) --bystander-source $(DATA)/vfe_animal256
 
 train-vfe-bp: $(VENV)/.full
 	$(PY) -m anyact_training.stages.train_keypoints_bp train --kind animal --features $(DATA)/vfe_bp --extra $(DATA)/vfe_bp_s1 --out $(BP_RUN) --steps 2000 --threads 1
