@@ -23,6 +23,7 @@ import numpy as np
 
 from ..cue.keypoints import Keyframe
 from ..motion.skeleton import CUE_JOINT_NAMES
+from .anchor import box_diagonal
 
 __all__ = ["keyframe_extents", "coherence_gate"]
 
@@ -34,8 +35,7 @@ _GROUPS = np.array(list(itertools.product((False, True), repeat=_NJ))[1:], bool)
 def keyframe_extents(frames: list[int], kfs: list[Keyframe]) -> np.ndarray:
     """(M,) the clicked extent (bounding-box diagonal, pixels) of the nearest keyframe with at least
     two clicked points, for each of ``frames``; NaN with no such keyframe."""
-    ref = [(k.frame, float(np.hypot(*np.ptp(np.array(list(k.points.values()), float), 0))))
-           for k in kfs if len(k.points) >= 2]
+    ref = [(k.frame, box_diagonal(list(k.points.values()))) for k in kfs if len(k.points) >= 2]
     if not ref:
         return np.full(len(frames), np.nan)
     at = np.array([f for f, _ in ref], float)
@@ -62,7 +62,7 @@ def coherence_gate(joints: np.ndarray, mask: np.ndarray, conf: np.ndarray, exten
             continue
         p = joints[i, v]
         limit = factor * extent[i]
-        if np.hypot(*np.ptp(p, 0)) <= limit:
+        if box_diagonal(p) <= limit:
             continue
         full = _GROUPS[(~_GROUPS[:, ~v]).all(1) & _GROUPS[:, keep[i] & v].all(1)]  # groups of valid joints with the clicks
         groups = full[:, v]

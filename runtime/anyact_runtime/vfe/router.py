@@ -219,16 +219,15 @@ def extract_cue(video, keypoints=None, path: str = "auto", stride: int = 1, mode
                                      progress=progress, start_frame=first, end_frame=stop)
         res = {"path": "track", "tracking_fps": round(float(stats.fps), 1)}
         given = list(stats.given)
+        gi = [CUE_JOINT_NAMES.index(n) for n in given]
         if stats.root_estimated is not None:
             res["root_estimated_share"] = round(float(stats.root_estimated.mean()), 3)
         if stats.interpolated is not None:  # entries placed between two close keyframes, not tracked
-            gi = [CUE_JOINT_NAMES.index(n) for n in given]
             res["interpolated_share"] = round(float(stats.interpolated[:, gi].mean()), 3) if gi else 0.0
             res["interpolated_spans"] = {n: [[int(first + a * stride), int(first + b * stride)]
                                              for a, b in _spans(stats.interpolated[:, j])]
                                          for n, j in zip(given, gi) if stats.interpolated[:, j].any()}
         if stats.gated is not None:  # tracked entries masked because they had left the character
-            gi = [CUE_JOINT_NAMES.index(n) for n in given]
             res["gated_share"] = round(float(stats.gated[:, gi].mean()), 3) if gi else 0.0
         if reanchor:
             from .anchor import reanchor_clip

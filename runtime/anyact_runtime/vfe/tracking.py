@@ -339,7 +339,7 @@ def track_keypoints(video_path: str | Path, keyframes, stride: int = 1, *,
     if p.coherence_gate is not None:
         clicked = np.zeros(mask.shape, bool)
         for k in kfs:
-            clicked[pos_of[k.frame], [CUE_JOINT_NAMES.index(n) for n in k.points]] = True
+            clicked[pos_of[k.frame]] = k.arrays()[1]
         mask, gated = coherence_gate(joints, mask, conf, keyframe_extents(frames, kfs), p.coherence_gate, clicked)
     filled = np.zeros(mask.shape, bool)
     if p.gap_fill_seconds is not None:
