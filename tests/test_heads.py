@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from anyact_runtime.cue.keypoint_sets import AP10K, COCO17, FLIP_PAIRS, to_cue
+from anyact_runtime.cue.keypoint_sets import AP10K, COCO17, FLIP_PAIRS, flip_permutation, to_cue
 from anyact_runtime.motion.skeleton import CUE_JOINT_NAMES
 from anyact_runtime.vfe.heads import HeadError, KeypointHead, OneEuro, decode_heatmaps, letterbox
 
@@ -16,7 +16,7 @@ torch = pytest.importorskip("torch")
 
 from anyact_export.vfe import export_head, tiny_head  # noqa: E402
 from anyact_training.models.keypoint_head import gaussian_targets  # noqa: E402
-from anyact_training.stages.train_keypoints import augment, flip_perm, pck  # noqa: E402
+from anyact_training.stages.train_keypoints import augment, pck  # noqa: E402
 
 pytestmark = pytest.mark.torch
 
@@ -109,6 +109,33 @@ def test_flip_pairs_are_left_right():
         assert all(not (names[i].startswith("l_") or names[i].startswith("r_")) for i in unpaired)
 
 
+def test_flip_permutation_is_an_involution_that_swaps_the_pairs():
+    for kind, names in (("human", COCO17), ("animal", AP10K)):
+        perm = flip_permutation(kind)
+        assert sorted(perm) == list(range(len(names))) and (perm[perm] == np.arange(len(names))).all()
+        assert names[perm[names.index("l_knee")]] == "r_knee"
+        assert perm[names.index("nose")] == names.index("nose")
+
+
+@pytest.mark.parametrize("kind", ["human", "animal"])
+def test_flip_test_heatmaps_mirror_with_the_image(tiny_dir, kind):
+    """With the flip test, a mirrored crop gives the mirrored heatmaps, left and right swapped
+    (exactly: the two passes trade places), which a wrong axis or a wrong swap would break; without
+    it the crop's heatmaps are the graph's own."""
+    rng = np.random.default_rng(4)
+    crop = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    mirrored = np.ascontiguousarray(crop[:, ::-1])
+    perm = flip_permutation(kind)
+    plain, flipped = KeypointHead(kind, tiny_dir, flip_test=False), KeypointHead(kind, tiny_dir, flip_test=True)
+    assert np.array_equal(plain.crop_heatmaps(crop), plain.heatmaps(crop[None])[0])
+    a, b = flipped.crop_heatmaps(crop), flipped.crop_heatmaps(mirrored)
+    assert np.abs(b - a[perm, :, ::-1]).max() < 1e-6
+    assert np.abs(a - plain.crop_heatmaps(crop)).max() > 1e-3  # the tiny head is not itself symmetric
+    pa, _ = decode_heatmaps(a, flipped.stride)
+    pb, _ = decode_heatmaps(b, flipped.stride)
+    assert np.abs(pb[perm, 0] - (64 - pa[:, 0])).max() < 1e-3 and np.abs(pb[perm, 1] - pa[:, 1]).max() < 1e-3
+
+
 def test_one_euro_keeps_constants_and_masks():
     x = np.full((30, 2, 2), 5.0)
     x[10:, 1] = 9.0
@@ -135,7 +162,7 @@ def test_augment_moves_image_and_keypoints_together():
         x, y = kp[b, 7]
         cv2.circle(imgs[b], (int(x), int(y)), 2, (255, 255, 255), -1)
         kp[b, 7] = (int(x) + 0.5, int(y) + 0.5)
-    out, kp2, vis2 = augment(imgs, kp, vis, np.random.default_rng(5), flip_perm("human"))
+    out, kp2, vis2 = augment(imgs, kp, vis, np.random.default_rng(5), flip_permutation("human"))
     for b in range(6):
         j = int(np.flatnonzero(vis2[b].numpy())[0])  # 7 or its flipped partner 8
         assert j in (7, 8)

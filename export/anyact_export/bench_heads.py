@@ -3,10 +3,12 @@
 For each shared clip of the reference set (``../shared/data/videos``; skipped when absent), a
 head (``--kind``, default the animal head) runs over the whole clip with
 :func:`~anyact_runtime.vfe.heads.detect_clip`, as ``extract_cue(video, path=...)`` runs it, in
-two settings, alternately, ``--repeats`` times each: following its crop only (the search runs
-when the crop loses the character), and also searching every
-:data:`~anyact_runtime.vfe.heads.RESEARCH_SECONDS` (the product's default). The best time of
-each, its frames per second and their ratio are printed.
+three settings, alternately, ``--repeats`` times each: following its crop only (the search runs
+when the crop loses the character), also searching every
+:data:`~anyact_runtime.vfe.heads.RESEARCH_SECONDS`, and that with the flip test (each crop's
+heatmaps averaged with its mirror image's, :data:`~anyact_runtime.vfe.heads.FLIP_TEST`; the animal
+head's default in the product). The first two run without the flip test. The best time of each, its frames
+per second and the ratios (search / follow, flip test / search) are printed.
 
     python -m anyact_export.bench_heads [--shared ../shared] [--kind animal] [--repeats 2] [--clip NAME ...] [--json out.json]
 """
@@ -28,25 +30,26 @@ def bench_heads(shared: Path, kind: str = "animal", repeats: int = 2, clips=None
     from anyact_runtime.vfe.video import iter_frames, probe
 
     cv2.setNumThreads(threads)
-    head = KeypointHead(kind)
+    plain, flipped = KeypointHead(kind, flip_test=False), KeypointHead(kind, flip_test=True)
     ref = load_reference(REFERENCE)
     out = {"kind": kind, "threads": threads, "repeats": repeats, "research_seconds": RESEARCH_SECONDS, "clips": {}}
     for clip, _, video in reference_clips(shared, ref, clips):
         info = probe(video, max_seconds=None)
         frames = [f for _, f in iter_frames(video, max_seconds=None, info=info)]  # decoded once, outside the timing
-        settings = {"follow": None, "search": RESEARCH_SECONDS}
+        settings = {"follow": (plain, None), "search": (plain, RESEARCH_SECONDS), "flip": (flipped, RESEARCH_SECONDS)}
         best = dict.fromkeys(settings, float("inf"))
         for _ in range(max(1, repeats)):
-            for name, every in settings.items():
+            for name, (head, every) in settings.items():
                 t = time.perf_counter()
                 detect_clip(head, frames, info.fps, research_seconds=every)
                 best[name] = min(best[name], time.perf_counter() - t)
         row = {"frames": len(frames), **{f"{k}_s": round(v, 3) for k, v in best.items()},
                **{f"{k}_fps": round(len(frames) / v, 1) for k, v in best.items()},
-               "ratio": round(best["search"] / best["follow"], 2)}
+               "ratio": round(best["search"] / best["follow"], 2), "flip_ratio": round(best["flip"] / best["search"], 2)}
         out["clips"][clip] = row
         log(f"{clip:24s} {kind} head, {len(frames)} frames: crop followed {row['follow_fps']:6.1f} fps; searching every "
-            f"{RESEARCH_SECONDS} s {row['search_fps']:6.1f} fps (x{row['ratio']:.2f})")
+            f"{RESEARCH_SECONDS} s {row['search_fps']:6.1f} fps (x{row['ratio']:.2f}); with the flip test "
+            f"{row['flip_fps']:6.1f} fps (x{row['flip_ratio']:.2f})")
     return finish(out, shared, log)
 
 

@@ -6,7 +6,10 @@
 With ``--whole-clip`` the head instead runs over each whole clip as the product runs it (finding
 the animal included: the search, repeated every 0.5 s), scored like ``make eval-vfe-real``'s
 "animal head" row; it compares model folders (e.g. the bystander A/B, ``make vfe-bp-bystander-ab``)
-without the other rows.
+without the other rows. ``--flip-test off|on|both`` runs the heads without, with (the runtime's
+default, ``heads.FLIP_TEST``) or both ways, side by side. ``--synthetic DIR`` adds the head's
+PCK on a render set's animal validation images (e.g. ``data/vfe_animal256``, ``make vfe-bp-data``),
+as training scores it but decoded as the runtime decodes a crop.
 
 Per animal clip of the reference set: on every annotated frame the head runs once on a square
 crop ``BOX_MARGIN`` x the longer side of the annotated box, centred on it; its cue joints are
@@ -21,7 +24,7 @@ from pathlib import Path
 import cv2
 
 from anyact_runtime.cue.keypoint_sets import to_cue
-from anyact_runtime.vfe.heads import THRESHOLD, KeypointHead
+from anyact_runtime.vfe.heads import FLIP_TEST, THRESHOLD, KeypointHead
 from anyact_runtime.vfe.video import iter_frames, probe
 
 from .eval_vfe import frame_score, load_reference, run_head, score
@@ -53,10 +56,14 @@ def main(argv=None) -> int:
     ap.add_argument("--models", nargs="+", default=["models"], help="model folders (each with vfe/animal.*)")
     ap.add_argument("--margin", type=float, default=BOX_MARGIN, help=f"crop side / the box's longer side (default {BOX_MARGIN})")
     ap.add_argument("--whole-clip", action="store_true", help="the head over each whole clip instead (eval-vfe-real row)")
+    ap.add_argument("--flip-test", choices=("off", "on", "both"), default="on" if FLIP_TEST["animal"] else "off",
+                    help="average each crop's heatmaps with its mirror image's (the runtime's default: on)")
+    ap.add_argument("--synthetic", type=Path, default=None, help="also score a render set's animal_val.npz (train extra)")
     args = ap.parse_args(argv)
     ref = load_reference()
-    for d in args.models:
-        head = KeypointHead("animal", Path(d) / "vfe")
+    flips = {"off": (False,), "on": (True,), "both": (False, True)}[args.flip_test]
+    for d, flip in ((d, f) for d in args.models for f in flips):
+        head = KeypointHead("animal", Path(d) / "vfe", flip_test=flip)
         pcks = []
         for c in CLIPS:
             video = args.shared / "data" / "videos" / c
@@ -65,7 +72,11 @@ def main(argv=None) -> int:
                 pcks.append(score(ref["clips"][c], j, m)["pck"])
             else:
                 pcks.append(boxcrop_pck(head, video, ref["clips"][c], args.margin))
-        print(d, "; ".join(f"{c} {p:.3f}" for c, p in zip(CLIPS, pcks)), f"; mean {sum(pcks) / len(pcks):.3f}", flush=True)
+        rows = "; ".join(f"{c} {p:.3f}" for c, p in zip(CLIPS, pcks))
+        if args.synthetic is not None:
+            from anyact_training.eval.vfe import synthetic
+            rows = f"synthetic val {synthetic(head, args.synthetic)['pck@0.1']:.3f}; " + rows
+        print(d, f"(flip test {'on' if flip else 'off'}):", rows, f"; mean {sum(pcks) / len(pcks):.3f}", flush=True)
     return 0
 
 

@@ -46,6 +46,15 @@ FLIP_PAIRS = {
     "animal": [(0, 1), (5, 8), (6, 9), (7, 10), (11, 14), (12, 15), (13, 16)],
 }
 
+
+def flip_permutation(kind: str) -> np.ndarray:
+    """Index array mapping each keypoint of ``kind``'s set to its mirror (left <-> right): the
+    keypoints of a mirrored image are ``kp[perm]`` with x mirrored."""
+    perm = np.arange(len(KEYPOINT_SETS[kind]))
+    for a, b in FLIP_PAIRS[kind]:
+        perm[a], perm[b] = b, a
+    return perm
+
 # cue joint -> (rule, source keypoint names[, fallback names])
 _MAPS = {
     "human": {"root": ("all", ("l_hip", "r_hip")), "head": ("any", ("nose", "l_eye", "r_eye", "l_ear", "r_ear")),

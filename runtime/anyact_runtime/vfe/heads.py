@@ -18,7 +18,9 @@ extent times the card's ``crop_margin``, measured on the head's own training ren
 Over a clip the crop box follows the character from frame to frame; the search runs again when
 the crop loses it (fewer than 3 confident keypoints) and every ``RESEARCH_SECONDS``, where the
 search's answer replaces the followed crop's if it is more confident (a crop that locked onto
-something else, or a character that left and came back elsewhere). Peaks are refined to
+something else, or a character that left and came back elsewhere). Each crop runs twice, as it
+is and mirrored, and the mirrored pass's heatmaps, mirrored back with left and right swapped,
+are averaged with the first's (the flip test, :data:`FLIP_TEST`: the animal head's default). Peaks are refined to
 sub-pixel with a quadratic fit of the 3 x 3 neighbourhood. Over a clip, positions are smoothed
 by a One-Euro filter and confidence becomes the mask (``threshold``).
 """
@@ -32,7 +34,7 @@ import cv2
 import numpy as np
 
 from ..cards import HeadCard
-from ..cue.keypoint_sets import KEYPOINT_SETS, to_cue
+from ..cue.keypoint_sets import KEYPOINT_SETS, flip_permutation, to_cue
 from ..errors import AnyActError
 from ..resources import models_dir
 from ..sessions import session
@@ -40,6 +42,12 @@ from ..sessions import session
 HEAD_KINDS = ("human", "animal")
 THRESHOLD = 0.3
 RESEARCH_SECONDS = 0.5  # over a clip, the search runs again this often (twice a second)
+# Per head kind: are each crop's heatmaps averaged with those of its mirror image (flipped back,
+# left and right swapped)? Twice the head's time. On for the animal head, where it was measured
+# (README, session 14: `python -m anyact_export.eval_head_boxcrop --whole-clip --flip-test both
+# --synthetic data/vfe_animal256`); off for the synthetic human head, which only places BlazePose's
+# first crop and was not measured with it.
+FLIP_TEST = {"animal": True, "human": False}
 
 
 class HeadError(AnyActError):
@@ -86,9 +94,10 @@ def decode_heatmaps(hm: np.ndarray, stride: float) -> tuple[np.ndarray, np.ndarr
 
 
 class KeypointHead:
-    """One shipped head (``kind`` = "human" or "animal") on onnxruntime."""
+    """One shipped head (``kind`` = "human" or "animal") on onnxruntime. ``flip_test``: each
+    crop's heatmaps are the mean of the crop's and its mirror image's (None: :data:`FLIP_TEST`)."""
 
-    def __init__(self, kind: str, model_dir: str | Path | None = None):
+    def __init__(self, kind: str, model_dir: str | Path | None = None, flip_test: bool | None = None):
         if kind not in HEAD_KINDS:
             raise HeadError(f"unknown keypoint head {kind!r}; expected one of {HEAD_KINDS}")
         d = Path(model_dir) if model_dir else models_dir() / "vfe"
@@ -104,15 +113,27 @@ class KeypointHead:
         if self.names != KEYPOINT_SETS[kind]:
             raise HeadError(f"{card}: keypoint names do not match the {kind} set {KEYPOINT_SETS[kind]}")
         self.sess = session(graph)
+        self.flip_test = FLIP_TEST[kind] if flip_test is None else bool(flip_test)
+        self.mirror = flip_permutation(kind)
 
     def heatmaps(self, crops: np.ndarray) -> np.ndarray:
-        """(B, S, S, 3) uint8 RGB crops -> (B, K, S/4, S/4) heatmaps."""
+        """(B, S, S, 3) uint8 RGB crops -> (B, K, S/4, S/4) heatmaps: the graph's output as it is."""
         x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
         return self.sess.run(None, {"image": x})[0]
 
+    def crop_heatmaps(self, crop: np.ndarray) -> np.ndarray:
+        """One (S, S, 3) uint8 RGB crop -> (K, S/4, S/4) heatmaps as the runtime decodes them: with
+        ``flip_test``, the mean of the crop's and of its mirror image's, the latter mirrored back
+        with left and right keypoints swapped (a map cell i of a mirrored crop is cell w - 1 - i)."""
+        hm = self.heatmaps(crop[None])[0]
+        if not self.flip_test:
+            return hm
+        mirrored = self.heatmaps(np.ascontiguousarray(crop[None, :, ::-1]))[0]
+        return 0.5 * (hm + mirrored[self.mirror, :, ::-1])
+
     def _pass(self, rgb: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
         crop, back = letterbox(rgb, box, self.size)
-        pts, conf = decode_heatmaps(self.heatmaps(crop[None])[0], self.stride)
+        pts, conf = decode_heatmaps(self.crop_heatmaps(crop), self.stride)
         return pts @ back[:, :2].T + back[:, 2], conf
 
     def detect_in(self, frame_bgr: np.ndarray, box: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:

@@ -42,7 +42,7 @@ def synthetic(head: KeypointHead, data: Path) -> dict:
     for im in val["images"]:  # one crop at a time, as the runtime runs them (some heads take batch 1)
         if scale != 1:
             im = cv2.resize(im, (head.size, head.size), interpolation=cv2.INTER_LINEAR)
-        p, c = decode_heatmaps(head.heatmaps(im[None])[0], head.stride)
+        p, c = decode_heatmaps(head.crop_heatmaps(im), head.stride)  # as the runtime decodes a crop
         pts.append(p / scale)
         conf.append(c)
     return pck(np.stack(pts), np.stack(conf), val["keypoints"], val["visible"], threshold=THRESHOLD, in_frame=val["in_frame"])

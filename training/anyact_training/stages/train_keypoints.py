@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from anyact_runtime.cue.keypoint_sets import FLIP_PAIRS, KEYPOINT_SETS
+from anyact_runtime.cue.keypoint_sets import KEYPOINT_SETS, flip_permutation
 from anyact_runtime.vfe.heads import decode_heatmaps
 
 from ..common import train_loop
@@ -39,13 +39,6 @@ def load_split(root: Path, kind: str, split: str) -> dict:
     z = np.load(path)
     return {"images": z["images"], "keypoints": z["keypoints"].astype(np.float32), "visible": z["visible"].astype(bool),
             "in_frame": z["in_frame"].astype(bool)}
-
-
-def flip_perm(kind: str) -> np.ndarray:
-    perm = np.arange(len(KEYPOINT_SETS[kind]))
-    for a, b in FLIP_PAIRS[kind]:
-        perm[a], perm[b] = b, a
-    return perm
 
 
 def augment(images: np.ndarray, kp: np.ndarray, vis: np.ndarray, rng: np.random.Generator, perm: np.ndarray,
@@ -145,7 +138,7 @@ def main(argv=None) -> int:
     print(f"{args.kind} head: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters, "
           f"{len(train['images'])} train / {len(val['images'])} val images of {size} px", flush=True)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
-    perm = flip_perm(args.kind)
+    perm = flip_permutation(args.kind)
 
     def step_fn(step):
         rng = np.random.default_rng([args.seed, step])

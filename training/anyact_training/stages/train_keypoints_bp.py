@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from anyact_runtime.cue.keypoint_sets import KEYPOINT_SETS
+from anyact_runtime.cue.keypoint_sets import KEYPOINT_SETS, flip_permutation
 from anyact_runtime.resources import models_dir
 from anyact_runtime.sessions import session
 from anyact_runtime.vfe.heads import decode_heatmaps
@@ -37,7 +37,7 @@ from ..common import train_loop
 from ..errors import TrainingError, run_main
 from ..models.keypoint_head import FeatureHead, FeatureHeadConfig, gaussian_targets, heatmap_loss
 from ..synth.bystanders import paste_bystanders
-from .train_keypoints import NEG_SHARE, augment, flip_perm, load_split, pck
+from .train_keypoints import NEG_SHARE, augment, load_split, pck
 
 FINE = "model_1/model/add_11/add"     # (1, 32, 64, 64): feeds the landmark graph's heatmap conv
 COARSE = "Relu6__106:0"               # (1, 576, 8, 8): the bottleneck before the regression branch
@@ -83,7 +83,7 @@ def features(args) -> int:
         people = (z["images"], z["masks"])
     pasted = 0
     for kind in args.kinds:
-        perm = flip_perm(kind)
+        perm = flip_permutation(kind)
         for split in ("train", "val"):
             if not (args.data / f"{kind}_{split}.npz").exists():
                 continue
