@@ -26,3 +26,23 @@ def test_single_graph_matches_backbone_then_torch_head(tmp_path):
     assert got.shape == (1, 17, 64, 64)
     # the features were rounded to float16 on the torch side only
     np.testing.assert_allclose(got, want, atol=2e-3)
+
+
+def test_the_card_records_how_each_feature_folder_was_made(tmp_path):
+    """features.json (written by `train_keypoints_bp features`) reaches the card through the run's
+    arguments, in both forms a checkpoint may hold them; a folder without it says so."""
+    from argparse import Namespace
+
+    from anyact_export.vfe_bp import features_meta
+    from anyact_training.stages.train_keypoints_bp import write_features_meta
+    a, b = tmp_path / "f0", tmp_path / "f1"
+    a.mkdir()
+    b.mkdir()
+    write_features_meta(a, Namespace(data=tmp_path / "r", kinds=["animal"], scale=[0.75, 1.25], limit=None, seed=1,
+                                     bystanders=0.5, bystander_source=None), 7)
+    for extra in ([str(b)], f"[PosixPath('{b}')]"):
+        got = features_meta({"features": str(a), "extra": extra})
+        assert got[0]["bystanders"] == 0.5 and got[0]["with_a_bystander"] == 7 and got[0]["seed"] == 1
+        assert got[0]["bystander_source"] == str(tmp_path / "r")  # the render set itself when no source is named
+        assert got[1] == {"folder": str(b), "recorded": False}
+    assert features_meta({"features": str(b)}) == [{"folder": str(b), "recorded": False}]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import re
 import tempfile
 from pathlib import Path
 
@@ -62,6 +63,20 @@ def build_graph(model: FeatureHead, path: Path, backbone_src: Path | None = None
     onnx.save(full, str(path))
 
 
+def features_meta(targs: dict) -> list[dict]:
+    """The ``features.json`` of each feature folder a run trained on (``--features`` and ``--extra``;
+    ``{"folder": ..., "recorded": False}`` for a folder made before the file was written)."""
+    extra = targs.get("extra") or []
+    if isinstance(extra, str):  # runs before session 14 kept the list's repr
+        extra = re.findall(r"PosixPath\('([^']*)'\)", extra)
+    out = []
+    for folder in [targs["features"], *extra]:
+        f = Path(folder) / "features.json"
+        out.append({"folder": str(folder), **json.loads(f.read_text())} if f.is_file() else
+                   {"folder": str(folder), "recorded": False})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=Path, default=Path("runs/keypoints_animal_bp"))
@@ -75,10 +90,13 @@ def main(argv=None) -> int:
     path = args.out / f"{kind}.onnx"
     build_graph(model, path)
     targs = cfg["args"]
+    feats = features_meta(targs)
+    bys = sorted({f["bystanders"] for f in feats if f.get("bystanders")})
     card = {"name": f"AnyAct {kind} keypoint head on BlazePose-lite features", "kind": kind,
             "keypoints": cfg["keypoints"],
-            "command": "make vfe-bp-data (256-px renders: animals seed 0 8000 + 600 val, seed 1 8000; humans 2000 + 200 "
-                       "as negatives; then train_keypoints_bp features), "
+            "command": f"make vfe-bp-data{''.join(f' BYSTANDERS={b:g}' for b in bys)} (256-px renders: animals seed 0 "
+                       "8000 + 600 val, seed 1 8000; humans 2000 + 200 as negatives; then train_keypoints_bp features"
+                       f"{', a rendered person pasted beside a share of the animals' if bys else ''}), "
                        f"python -m anyact_training.stages.train_keypoints_bp train --kind {kind} --steps {targs['steps']} "
                        f"(make train-vfe-bp; all arguments in training.args), "
                        f"python -m anyact_export.vfe_bp --run {args.run} --out {args.out} (make export-vfe-bp)",
@@ -88,7 +106,7 @@ def main(argv=None) -> int:
             "licence": "backbone: Apache-2.0 (MediaPipe BlazePose, Google; see blazepose.json); head: trained here on "
                        "our renders, CC BY-NC 4.0 because its negatives are human renders posed by the Bandai Namco data "
                        "(as for the human head)",
-            "training": {"steps": st["step"], "val": st["eval"], "args": targs},
+            "training": {"steps": st["step"], "val": st["eval"], "args": targs, "features": feats},
             "input_size": model.c.input_size, "stride": model.c.stride, "head": model.c.to_dict(),
             "graph": {"file": path.name, "bytes": path.stat().st_size,
                       "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}}

@@ -115,7 +115,18 @@ def features(args) -> int:
             print(f"{kind}_{split}: {n} images, {time.time() - t0:.0f} s"
                   + (f", {pasted} with a bystander" if people is not None and kind == "animal" and split == "train" else ""),
                   flush=True)
+    write_features_meta(out, args, pasted)
     return 0
+
+
+def write_features_meta(out: Path, args, pasted: int) -> dict:
+    """``out/features.json``: how a feature folder was made (the exporter copies it into the card)."""
+    meta = {"data": str(args.data), "kinds": list(args.kinds), "scale": list(args.scale), "limit": args.limit,
+            "seed": args.seed, "bystanders": args.bystanders,
+            "bystander_source": str(args.bystander_source or args.data) if args.bystanders > 0 else None,
+            "with_a_bystander": pasted}
+    (out / "features.json").write_text(json.dumps(meta, indent=1) + "\n")
+    return meta
 
 
 def load_features(root: Path, kind: str, split: str) -> dict:
@@ -201,7 +212,7 @@ def train(args) -> int:
 
     config = {"kind": args.kind, "head": cfg.to_dict(), "keypoints": list(KEYPOINT_SETS[args.kind]),
               "backbone": {"graph": "models/vfe/blazepose.onnx", "fine": FINE, "coarse": COARSE},
-              "args": {k: str(v) for k, v in vars(args).items() if k != "fn"}}
+              "args": {k: [str(x) for x in v] if isinstance(v, list) else str(v) for k, v in vars(args).items() if k != "fn"}}
     final = train_loop(out=args.out, model=model, opt=opt, steps=args.steps, lr=args.lr, warmup=100, step_fn=step_fn,
                        eval_fn=eval_fn, config=config, eval_every=args.eval_every, ckpt_every=250)
     print(json.dumps(final))
