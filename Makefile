@@ -198,9 +198,10 @@ export-vfe: $(VENV)/.full render-deps
 
 # issue 11 §5: the animal head on frozen BlazePose-lite features (train_keypoints_bp.py): 256-px
 # renders (two animal seeds, human negatives), backbone features once, the head, one graph + card
-BP_RUN ?= runs/keypoints_animal_bp16k
-# share of the animal renders with a person pasted beside them (synth/bystanders.py); 0 = the shipped head's data
-BYSTANDERS ?= 0
+BP_RUN ?= runs/keypoints_animal_bp16k_bys
+# share of the animal renders drawn to get a person pasted beside them (synth/bystanders.py): 0.5 is
+# the shipped head's data (session 14); 0 gives session 12's head (BP_RUN=runs/keypoints_animal_bp16k)
+BYSTANDERS ?= 0.5
 BP_OUT ?= models/vfe
 .PHONY: vfe-bp-data train-vfe-bp export-vfe-bp
 vfe-bp-data: $(VENV)/.full data render-deps

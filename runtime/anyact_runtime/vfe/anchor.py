@@ -286,9 +286,7 @@ def reanchor_with_animal_head(video, cue, conf, keyframes, info, first: int, sto
     from .video import iter_frames
 
     try:
-        # without the flip test (heads.FLIP_TEST): this module's levels were set on the head without it,
-        # and with it the carpet dog's frame-0 keyframe check is refused (tests/test_anchor.py)
-        head = KeypointHead("animal", model_dir, flip_test=False)
+        head = KeypointHead("animal", model_dir)  # with the flip test (heads.FLIP_TEST), as everywhere
     except HeadError as e:
         return cue, {"detector": "animal", "used": False, "reason": str(e)}
     kfs = [k for k in keyframes if first <= k.frame < stop][:MAX_CHECK_KEYFRAMES]
