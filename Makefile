@@ -234,7 +234,7 @@ vfe-bp-bystander-ab: $(VENV)/.full data render-deps
 	  $(PY) -m anyact_training.stages.train_keypoints_bp train --kind animal --features $(BYS)_f$$x --out runs/bp_bys_$$x --steps 1000 --threads 1 && \
 	  $(PY) -m anyact_export.vfe_bp --run runs/bp_bys_$$x --out runs/bp_bys_$$x/vfe && \
 	  $(PY) -m anyact_training.synth.framing --kind animal --card runs/bp_bys_$$x/vfe/animal.json -n 1000 || exit 1; done
-	$(PY) -m anyact_export.eval_head_boxcrop --whole-clip --shared $(SHARED) --models runs/bp_bys_A runs/bp_bys_B models
+	$(PY) -m anyact_export.eval_head_boxcrop --whole-clip --flip-test both --shared $(SHARED) --models runs/bp_bys_A runs/bp_bys_B models
 
 eval-vfe: $(VENV)/.full
 	$(PY) -m anyact_training.eval.vfe --shared $(SHARED) --out results/vfe.md
